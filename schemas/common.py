@@ -1,0 +1,98 @@
+"""Field types and the base model shared by every forkfleet message.
+
+Rules (DESIGN §2): a ``schema`` name and ``version``; SI units (m, rad, m/s, s); stamps in integer
+nanoseconds; no unknown fields; no NaN or infinity; bounded strings; angles in (−π, π].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Annotated, Any, ClassVar
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+
+VEHICLE_ID_PATTERN = r"^[a-z0-9][a-z0-9_-]{0,62}$"
+FLEET_WIDE = "_"
+"""Placeholder used in keys and messages for fleet-wide services (``fleet/_/health/recorder``)."""
+
+MAX_TEXT = 256
+MAX_NAME = 64
+
+
+def _check_angle(value: float) -> float:
+    if not -math.pi < value <= math.pi:
+        raise ValueError(f"angle {value!r} rad is outside (-pi, pi]; wrap it before sending")
+    return value
+
+
+Stamp = Annotated[int, Field(ge=0, le=2**63 - 1, strict=True, description="time in integer nanoseconds")]
+Angle = Annotated[float, AfterValidator(_check_angle), Field(description="rad, in (-pi, pi]")]
+Metres = Annotated[float, Field(description="m")]
+Speed = Annotated[float, Field(ge=-10.0, le=10.0, description="m/s")]
+SteerAngle = Annotated[float, Field(ge=-math.pi / 2, le=math.pi / 2, description="rad")]
+VehicleId = Annotated[str, Field(pattern=VEHICLE_ID_PATTERN, description="vehicle id")]
+VehicleOrFleet = Annotated[str, Field(pattern=r"^(_|[a-z0-9][a-z0-9_-]{0,62})$")]
+Name = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.:-]+$")]
+Text = Annotated[str, Field(max_length=MAX_TEXT)]
+Count = Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)]
+
+
+def _pin_schema_fields(schema: dict[str, Any], cls: type[Any]) -> None:
+    """Show the fixed ``schema``/``version`` of a model as constants in its JSON Schema."""
+    props = schema.get("properties", {})
+    if "schema" in props:
+        props["schema"] = {"const": cls.SCHEMA, "default": cls.SCHEMA, "type": "string", "title": "Schema"}
+    if "version" in props:
+        props["version"] = {"const": cls.VERSION, "default": cls.VERSION, "type": "integer", "title": "Version"}
+
+
+def now_ns() -> int:
+    """Wall-clock time in integer nanoseconds, the stamp every message carries."""
+    return time.time_ns()
+
+
+class Message(BaseModel):
+    """Base of every bus message: strict, frozen, finite, with schema name and version.
+
+    Subclasses set ``SCHEMA`` and ``VERSION``; the ``schema``/``version`` fields default to them and any
+    other value is rejected, so a payload of one type never validates as another.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        allow_inf_nan=False,
+        frozen=True,
+        validate_by_name=True,
+        validate_by_alias=True,
+        serialize_by_alias=True,
+        str_max_length=MAX_TEXT,
+        json_schema_extra=lambda schema, cls: _pin_schema_fields(schema, cls),
+    )
+
+    SCHEMA: ClassVar[str] = "forkfleet.Message"
+    VERSION: ClassVar[int] = 1
+
+    schema_name: str = Field(default="", alias="schema", max_length=MAX_NAME)
+    version: int = Field(default=0, ge=0, strict=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_schema(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            data = dict(data)
+            data.setdefault("schema", cls.SCHEMA)
+            data.setdefault("version", cls.VERSION)
+        return data
+
+    @model_validator(mode="after")
+    def _check_schema(self) -> Message:
+        if self.schema_name != self.SCHEMA:
+            raise ValueError(f"schema is {self.schema_name!r}, expected {self.SCHEMA!r}")
+        if self.version != self.VERSION:
+            raise ValueError(f"{self.SCHEMA} version {self.version} is not supported (expected {self.VERSION})")
+        return self
+
+    def to_json(self) -> bytes:
+        """Encode as compact JSON bytes, the payload format on the bus and in MCAP."""
+        return self.model_dump_json().encode()

@@ -1,0 +1,1 @@
+"""forkfleet services: one package per process."""

@@ -1,0 +1,1 @@
+"""The controller process; its control law lives in ``law`` (pure) and ``params``."""

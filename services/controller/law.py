@@ -1,0 +1,189 @@
+"""The hybrid feedback control law of Widyotriatmo, Hong and Prayudhi (2010), as pure functions.
+
+Every function works on Python floats and, element-wise, on numpy arrays of any shape (a batch of trucks),
+so the controller service and the vectorised simulator share one implementation.
+
+Equations (numbers as in the paper):
+
+- navigation variables (4)–(6): ρ = |p_d − p|, φ = atan2(y_d − y, x_d − x) − θ_d, θ_e = θ − θ_d, α = φ − θ_e;
+- drive law (11): v = k_v ρ cos α, saturated to |v| ≤ v_max;
+- global steering (13): δ_g = −atan(l (k_α α / v + (α + k_φ φ) sin α / (ρ α))); the printed (18) divides the
+  first term by k_v v instead (``steering_form="printed"``); the two agree when k_v = 1;
+- local steering (25): δ_l = atan(l k_θ θ_e / (k_v v));
+- hybrid switching (28): δ_l inside Ω_l = {ρ < ε_p, |θ_e| < ε_θe}, δ_g elsewhere; |δ| ≤ δ_max.
+
+Singularities: sin α / α is evaluated as ``sinc``; the fractions are written as ``atan2(num, den)`` with
+``den ≥ 0``, so ρ = 0 and v = 0 give finite angles (±π/2 before saturation when the numerator is non-zero,
+0 when it is zero). The speed used in the steering laws is the saturated one actually commanded, which keeps
+V̇_g2 = −k_α α² cos δ of the derivation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TypeAlias
+
+import numpy as np
+from numpy.typing import NDArray
+
+from services.controller.params import ControlParams, Gains
+
+Real: TypeAlias = float | NDArray[np.float64]
+Flag: TypeAlias = bool | NDArray[np.bool_]
+
+MODE_GLOBAL = 0
+MODE_LOCAL = 1
+MODE_SETTLED = 2
+MODE_NAMES = ("global", "local", "settled")
+
+
+def wrap_angle(angle: Real) -> Real:
+    """Wrap to (−π, π]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)  # type: ignore[no-any-return]
+
+
+@dataclass(frozen=True)
+class Navigation:
+    """Navigation variables of the truck relative to the goal frame."""
+
+    rho: Real
+    phi: Real
+    alpha: Real
+    theta_e: Real
+
+
+def navigation(x: Real, y: Real, theta: Real, goal_x: Real, goal_y: Real, goal_theta: Real) -> Navigation:
+    """ρ, φ, α, θ_e of eqs. (4)–(6), angles wrapped to (−π, π]; at ρ = 0 the bearing is taken as 0."""
+    dx = np.subtract(goal_x, x)
+    dy = np.subtract(goal_y, y)
+    rho = np.hypot(dx, dy)
+    phi = wrap_angle(np.arctan2(dy, dx) - goal_theta)
+    theta_e = wrap_angle(np.subtract(theta, goal_theta))
+    alpha = wrap_angle(phi - theta_e)
+    return Navigation(rho, phi, alpha, theta_e)
+
+
+def lyapunov_global(nav: Navigation, gains: Gains) -> Real:
+    """V_g of eq. (10): ρ²/2 + (k_φ φ² + α²)/2."""
+    return 0.5 * nav.rho**2 + 0.5 * (gains.k_phi * nav.phi**2 + nav.alpha**2)  # type: ignore[no-any-return]
+
+
+def lyapunov_local(nav: Navigation) -> Real:
+    """V_l of eq. (23): (ρ² + θ_e²)/2."""
+    return 0.5 * (nav.rho**2 + nav.theta_e**2)  # type: ignore[no-any-return]
+
+
+def drive_speed(nav: Navigation, gains: Gains) -> Real:
+    """Drive law (11), v = k_v ρ cos α, saturated to |v| ≤ v_max."""
+    return np.clip(gains.k_v * nav.rho * np.cos(nav.alpha), -gains.v_max, gains.v_max)  # type: ignore[no-any-return]
+
+
+def _atan_of_ratio(num: Real, den: Real) -> Real:
+    """atan(num / den) without dividing: finite for den = 0 (±π/2, or 0 when num = 0 too)."""
+    sign = np.where(np.less(den, 0.0), -1.0, 1.0)
+    return np.arctan2(num * sign, np.abs(den))  # type: ignore[no-any-return]
+
+
+def steer_global(nav: Navigation, v: Real, gains: Gains) -> Real:
+    """Global steering law (13) (or the printed (18)), before saturation.
+
+    δ_g = −atan(l (k α / v + (α + k_φ φ) sinc α / ρ)) = −atan(l (k α ρ + v (α + k_φ φ) sinc α) / (v ρ)),
+    with k = k_α for (13) and k = k_α / k_v for (18).
+    """
+    k = gains.k_alpha if gains.steering_form == "derived" else gains.k_alpha / gains.k_v
+    sinc_alpha = np.sinc(np.divide(nav.alpha, np.pi))
+    num = gains.l * (k * nav.alpha * nav.rho + v * (nav.alpha + gains.k_phi * nav.phi) * sinc_alpha)
+    den = np.multiply(v, nav.rho)
+    return -_atan_of_ratio(num, den)  # type: ignore[operator]
+
+
+def steer_local(nav: Navigation, v: Real, gains: Gains) -> Real:
+    """Local steering law (25), δ_l = atan(l k_θ θ_e / (k_v v)), before saturation."""
+    return _atan_of_ratio(gains.l * gains.k_theta * nav.theta_e, gains.k_v * np.asarray(v))
+
+
+def in_local_set(nav: Navigation, gains: Gains, was_local: Flag = False, hysteresis: float = 0.0) -> Flag:
+    """Membership of Ω_l = {ρ < ε_p, |θ_e| < ε_θe}; with hysteresis the set grows by (1 + h) once inside."""
+    enter = np.less(nav.rho, gains.eps_p) & np.less(np.abs(nav.theta_e), gains.eps_theta)
+    if hysteresis <= 0.0:
+        return enter  # type: ignore[no-any-return]
+    grow = 1.0 + hysteresis
+    stay = np.less(nav.rho, gains.eps_p * grow) & np.less(np.abs(nav.theta_e), gains.eps_theta * grow)
+    return np.where(was_local, stay, enter)  # type: ignore[no-any-return]
+
+
+@dataclass(frozen=True)
+class LawState:
+    """The controller's memory between samples (scalars for one truck, arrays for a batch)."""
+
+    local: Flag = False
+    settled: Flag = False
+    settle_time: Real = 0.0
+    delta_hold: Real = 0.0
+
+
+def initial_state(shape: tuple[int, ...] = ()) -> LawState:
+    """A fresh memory: global mode, not settled."""
+    if shape == ():
+        return LawState()
+    return LawState(
+        local=np.zeros(shape, dtype=bool),
+        settled=np.zeros(shape, dtype=bool),
+        settle_time=np.zeros(shape),
+        delta_hold=np.zeros(shape),
+    )
+
+
+@dataclass(frozen=True)
+class Command:
+    """One sample's output: the saturated command and the signals behind it."""
+
+    v: Real
+    delta: Real
+    mode: int | NDArray[np.int64]
+    nav: Navigation
+    V_g: Real
+    V_l: Real
+
+
+@dataclass(frozen=True)
+class Goal2D:
+    x: Real
+    y: Real
+    theta: Real
+
+
+def update(
+    state: LawState, x: Real, y: Real, theta: Real, goal: Goal2D, params: ControlParams, dt: float
+) -> tuple[LawState, Command]:
+    """One control sample: measured pose in, new memory and command out (no I/O, no clock)."""
+    gains, options = params.gains, params.options
+    nav = navigation(x, y, theta, goal.x, goal.y, goal.theta)
+    v = drive_speed(nav, gains)
+    if params.controller == "hybrid":
+        local = in_local_set(nav, gains, state.local, options.hysteresis)
+        delta_raw = np.where(local, steer_local(nav, v, gains), steer_global(nav, v, gains))
+    else:
+        local = np.zeros(np.shape(nav.rho), dtype=bool) if np.ndim(nav.rho) else False
+        delta_raw = steer_global(nav, v, gains)
+    delta = np.clip(delta_raw, -gains.delta_max, gains.delta_max)
+    mode = np.where(local, MODE_LOCAL, MODE_GLOBAL)
+
+    settled: Flag = state.settled
+    settle_time: Real = state.settle_time
+    if options.settle:
+        err_p, err_h = nav.rho, np.abs(nav.theta_e)
+        inside = np.less(err_p, options.settle_position) & np.less(err_h, options.settle_heading)
+        settle_time = np.where(inside, np.add(state.settle_time, dt), 0.0)
+        release = options.settle_release
+        outside = np.greater(err_p, release * options.settle_position) | np.greater(
+            err_h, release * options.settle_heading
+        )
+        settled = (np.asarray(state.settled) & ~outside) | np.greater_equal(settle_time, options.settle_dwell)
+        v = np.where(settled, 0.0, v)
+        delta = np.where(settled, state.delta_hold, delta)
+        mode = np.where(settled, MODE_SETTLED, mode)
+
+    new_state = LawState(local=local, settled=settled, settle_time=settle_time, delta_hold=delta)
+    command = Command(v=v, delta=delta, mode=mode, nav=nav, V_g=lyapunov_global(nav, gains), V_l=lyapunov_local(nav))
+    return new_state, command

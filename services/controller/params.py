@@ -1,0 +1,143 @@
+"""Controller parameters: the paper's gain sets, the options beyond the paper, and noise-derived thresholds."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Literal
+
+SteeringForm = Literal["derived", "printed"]
+"""``derived``: δ_g from eq. (13), k_α α / v. ``printed``: eq. (18) as printed, k_α α / (k_v v)."""
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Gains, thresholds and limits of the hybrid law (28). SI units."""
+
+    l: float = 1.2
+    """Distance from the rear drive wheel to the front axle, m."""
+    k_v: float = 0.5
+    k_alpha: float = 5.0
+    k_phi: float = 5.0
+    k_theta: float = 1.0
+    eps_p: float = 0.1
+    """Ω_l radius in position, m."""
+    eps_theta: float = 0.08
+    """Ω_l half-width in heading, rad."""
+    delta_max: float = 1.48
+    v_max: float = 1.0
+    steering_form: SteeringForm = "derived"
+
+    def __post_init__(self) -> None:
+        for name in ("l", "k_v", "k_alpha", "k_phi", "k_theta", "eps_p", "eps_theta", "delta_max", "v_max"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"gain {name} must be finite and > 0, got {value!r}")
+        if self.delta_max >= math.pi / 2:
+            raise ValueError(f"delta_max must be < pi/2 rad, got {self.delta_max}")
+        if self.steering_form not in ("derived", "printed"):
+            raise ValueError(f"steering_form must be 'derived' or 'printed', got {self.steering_form!r}")
+
+
+@dataclass(frozen=True)
+class Options:
+    """Behaviour beyond the paper; every option is off by default so the paper stays reproducible."""
+
+    hysteresis: float = 0.0
+    """Ω_l is left only when ρ > ε_p (1 + h) or |θ_e| > ε_θe (1 + h); 0 disables it."""
+    settle: bool = False
+    """Hold zero speed and the last steering once inside the settle tolerance for ``settle_dwell``."""
+    settle_position: float = 0.02
+    settle_heading: float = 0.01
+    settle_dwell: float = 1.0
+    settle_release: float = 3.0
+    """A settled truck resumes when its error exceeds ``settle_release`` × the settle tolerance."""
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.hysteresis <= 10.0):
+            raise ValueError(f"hysteresis must be in [0, 10], got {self.hysteresis}")
+        for name in ("settle_position", "settle_heading", "settle_dwell"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0")
+        if self.settle_release < 1.0:
+            raise ValueError("settle_release must be >= 1")
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Everything the control law needs: the controller kind, gains and options."""
+
+    controller: Literal["hybrid", "global"] = "hybrid"
+    gains: Gains = field(default_factory=Gains)
+    options: Options = field(default_factory=Options)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+GAIN_SETS: dict[str, Gains] = {
+    # Section 4.1: k_v = 1, k_α = k_φ = 10, k_θ = 1, ε_p = ε_θe = 0.02. The paper gives no wheelbase or limits
+    # for its simulation; we use the truck's (l = 1.2 m, |δ| ≤ 1.48 rad, |v| ≤ 1 m/s).
+    "paper-sim": Gains(k_v=1.0, k_alpha=10.0, k_phi=10.0, k_theta=1.0, eps_p=0.02, eps_theta=0.02),
+    # Section 4.2: l = 1.2 m, k_v = 0.5, k_α = k_φ = 5, k_θ = 1, ε_p = 0.1, ε_θe = 0.08.
+    "paper-experiment": Gains(k_v=0.5, k_alpha=5.0, k_phi=5.0, k_theta=1.0, eps_p=0.1, eps_theta=0.08),
+}
+
+
+def gain_set(name: str) -> Gains:
+    """A named gain set; ``ValueError`` listing the known names otherwise."""
+    try:
+        return GAIN_SETS[name]
+    except KeyError:
+        raise ValueError(f"unknown gain set {name!r}; known: {', '.join(GAIN_SETS)}") from None
+
+
+@dataclass(frozen=True)
+class NoiseBounds:
+    """Absolute bounds of measurement noise (per axis) and input disturbances."""
+
+    position: float
+    """|ε_x|, |ε_y| ≤ position, m."""
+    heading: float
+    """|ε_θ| ≤ heading, rad."""
+    speed: float
+    """|ε_v| ≤ speed, m/s."""
+    steer: float
+    """|ε_δ| ≤ steer, rad."""
+    bearing_distance: float = 1.0
+    """Distance at which the bearing error ε_φ is evaluated, m."""
+
+
+@dataclass(frozen=True)
+class DerivedThresholds:
+    eps_rho: float
+    eps_phi: float
+    eps_alpha: float
+    eps_p: float
+    eps_theta: float
+
+
+def thresholds_from_noise(noise: NoiseBounds, gains: Gains) -> DerivedThresholds:
+    """ε_p and ε_θe from the paper's inequalities (section 3.2–3.3), taken with equality.
+
+    ε_p ≥ |ε_ρ| + |ε_v| / k_v and ε_θe ≥ ((k_φ + 1)|ε_α| + ε_p |ε_δ|) / k_φ, with
+    |ε_ρ| ≤ √2 ε_pos (the triangle inequality on the position error), |ε_α| ≤ |ε_φ| + |ε_θ| and
+    |ε_φ| ≤ asin(|ε_ρ| / d) for the bearing seen from distance d (``bearing_distance``).
+    """
+    for name in ("position", "heading", "speed", "steer"):
+        value = getattr(noise, name)
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"noise bound {name} must be finite and >= 0, got {value!r}")
+    if not noise.bearing_distance > 0:
+        raise ValueError("bearing_distance must be > 0")
+    eps_rho = math.sqrt(2.0) * noise.position
+    eps_phi = math.asin(min(1.0, eps_rho / noise.bearing_distance))
+    eps_alpha = eps_phi + noise.heading
+    eps_p = eps_rho + noise.speed / gains.k_v
+    eps_theta = ((gains.k_phi + 1.0) * eps_alpha + eps_p * noise.steer) / gains.k_phi
+    return DerivedThresholds(eps_rho, eps_phi, eps_alpha, eps_p, eps_theta)
+
+
+def with_thresholds(gains: Gains, derived: DerivedThresholds) -> Gains:
+    """``gains`` with ε_p and ε_θe replaced by the derived values (kept > 0)."""
+    return replace(gains, eps_p=max(derived.eps_p, 1e-6), eps_theta=max(derived.eps_theta, 1e-6))

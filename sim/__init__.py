@@ -1,0 +1,1 @@
+"""The plant: kinematics, motors, disturbances, and the offline closed loop."""

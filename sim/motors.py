@@ -1,0 +1,85 @@
+"""Drive and steering motors behind the PLC's 10 ms loop (section 4.2), with a real truck's limits.
+
+Each PLC cycle:
+
+- drive: the setpoint is zero inside the deadband (a command too small to break the truck away), a PI speed
+  loop gives an acceleration demand, limited to ``drive_accel`` when speeding up and ``drive_decel`` when
+  slowing down, and the speed is clamped to ``drive_speed_max``;
+- steering: a proportional position loop gives a rate demand, limited to ``steer_rate``; the rate may change
+  by at most ``steer_accel`` per second; the angle is clamped to the mechanical stop ``steer_max``.
+
+Default limits are those of an electric counterbalance or reach truck in automatic mode: 0.5 m/s² acceleration
+and 1.0 m/s² service braking (so 0.5 m from 1 m/s), a steering motor of 1.2 rad/s (≈ 70°/s) and 6 rad/s²,
+an 85° steering stop (1.48 rad), a 5 mm/s drive deadband. Works on floats and numpy arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.controller.law import Real
+
+
+@dataclass(frozen=True)
+class MotorLimits:
+    cycle: float = 0.01
+    """PLC cycle, s."""
+    drive_accel: float = 0.5
+    drive_decel: float = 1.0
+    drive_speed_max: float = 1.5
+    drive_deadband: float = 0.005
+    drive_kp: float = 8.0
+    drive_ki: float = 2.0
+    steer_rate: float = 1.2
+    steer_accel: float = 6.0
+    steer_max: float = 1.48
+    steer_kp: float = 15.0
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"motor limit {name} must be finite and >= 0, got {value!r}")
+        if self.cycle <= 0:
+            raise ValueError("cycle must be > 0")
+
+    def stopping_distance(self, speed: float) -> float:
+        """Distance to standstill from ``speed`` at the service deceleration, m."""
+        return speed * speed / (2.0 * self.drive_decel) if self.drive_decel > 0 else float("inf")
+
+
+@dataclass(frozen=True)
+class MotorState:
+    v: Real = 0.0
+    """Drive wheel speed, m/s."""
+    v_integral: Real = 0.0
+    delta: Real = 0.0
+    """Steering angle, rad."""
+    delta_rate: Real = 0.0
+
+
+def motors_step(state: MotorState, v_setpoint: Real, delta_setpoint: Real, limits: MotorLimits) -> MotorState:
+    """One PLC cycle of both motor loops."""
+    dt = limits.cycle
+    target = np.where(np.abs(v_setpoint) < limits.drive_deadband, 0.0, v_setpoint)
+    target = np.clip(target, -limits.drive_speed_max, limits.drive_speed_max)
+    error = target - np.asarray(state.v)
+    demand = limits.drive_kp * error + limits.drive_ki * state.v_integral
+    speeding_up = np.multiply(demand, state.v) > 0.0
+    accel_cap = np.where(speeding_up, limits.drive_accel, limits.drive_decel)
+    accel = np.clip(demand, -accel_cap, accel_cap)
+    saturated = np.abs(demand) > accel_cap
+    v_integral = np.where(saturated | (target == 0.0), np.where(target == 0.0, 0.0, state.v_integral),
+                          state.v_integral + error * dt)
+    v = np.clip(state.v + accel * dt, -limits.drive_speed_max, limits.drive_speed_max)
+    # At a stop request the brake holds the truck instead of letting the loop oscillate around zero.
+    v = np.where((target == 0.0) & (np.abs(v) < limits.drive_decel * dt), 0.0, v)
+
+    rate_demand = np.clip(limits.steer_kp * (delta_setpoint - np.asarray(state.delta)), -limits.steer_rate,
+                          limits.steer_rate)
+    max_change = limits.steer_accel * dt
+    rate = np.clip(rate_demand, state.delta_rate - max_change, state.delta_rate + max_change)
+    delta = np.clip(state.delta + rate * dt, -limits.steer_max, limits.steer_max)
+    rate = np.where(np.abs(delta) >= limits.steer_max, 0.0, rate)
+    return MotorState(v=v, v_integral=v_integral, delta=delta, delta_rate=rate)
