@@ -44,7 +44,12 @@ def _pin_schema_fields(schema: dict[str, Any], cls: type[Any]) -> None:
     if "schema" in props:
         props["schema"] = {"const": cls.SCHEMA, "default": cls.SCHEMA, "type": "string", "title": "Schema"}
     if "version" in props:
-        props["version"] = {"const": cls.VERSION, "default": cls.VERSION, "type": "integer", "title": "Version"}
+        props["version"] = {
+            "const": cls.VERSION,
+            "default": cls.VERSION,
+            "type": "integer",
+            "title": "Version",
+        }
 
 
 def now_ns() -> int:
@@ -67,7 +72,7 @@ class Message(BaseModel):
         validate_by_alias=True,
         serialize_by_alias=True,
         str_max_length=MAX_TEXT,
-        json_schema_extra=lambda schema, cls: _pin_schema_fields(schema, cls),
+        json_schema_extra=_pin_schema_fields,
     )
 
     SCHEMA: ClassVar[str] = "forkfleet.Message"

@@ -188,7 +188,7 @@ class RunResult:
             "duration": self.scenario.duration,
             "converged": bool(m["converged"]),
             "tolerance": {"position": tol_p, "orientation": tol_h},
-            "time_to_goal": None if math.isnan(ttg) else ttg,
+            "time_to_goal": None if math.isnan(ttg) else round(ttg, 6),
         }
 
 
@@ -198,13 +198,31 @@ def simulate(scenario: Scenario, seed: int = 0, index: int = 0, start: Pose | No
     columns: dict[str, list[float]] = {name: [] for name in TRAJECTORY_COLUMNS}
 
     def record(
-        k: int, t: float, truth: tuple[Real, Real, Real], meas: tuple[Real, Real, Real], cmd: Command,
+        k: int,
+        t: float,
+        truth: tuple[Real, Real, Real],
+        meas: tuple[Real, Real, Real],
+        cmd: Command,
         motor: MotorState,
     ) -> None:
         v_wheel = cmd.v if scenario.motors is None else motor.v
         delta_wheel = cmd.delta if scenario.motors is None else motor.delta
-        values = (t, *truth, *meas, cmd.v, cmd.delta, v_wheel, delta_wheel, cmd.mode, cmd.nav.rho, cmd.nav.phi,
-                  cmd.nav.alpha, cmd.nav.theta_e, cmd.V_g, cmd.V_l)
+        values = (
+            t,
+            *truth,
+            *meas,
+            cmd.v,
+            cmd.delta,
+            v_wheel,
+            delta_wheel,
+            cmd.mode,
+            cmd.nav.rho,
+            cmd.nav.phi,
+            cmd.nav.alpha,
+            cmd.nav.theta_e,
+            cmd.V_g,
+            cmd.V_l,
+        )
         for name, value in zip(TRAJECTORY_COLUMNS, values, strict=True):
             columns[name].append(float(value))
 

@@ -5,8 +5,9 @@ Each PLC cycle:
 - drive: the setpoint is zero inside the deadband (a command too small to break the truck away), a PI speed
   loop gives an acceleration demand, limited to ``drive_accel`` when speeding up and ``drive_decel`` when
   slowing down, and the speed is clamped to ``drive_speed_max``;
-- steering: a proportional position loop gives a rate demand, limited to ``steer_rate``; the rate may change
-  by at most ``steer_accel`` per second; the angle is clamped to the mechanical stop ``steer_max``.
+- steering: the setpoint is clamped to the stop ``steer_max``; a proportional position loop gives a rate
+  demand, limited to ``steer_rate`` and to the speed from which the motor can stop at ``steer_accel`` before
+  the target; the rate may change by at most ``steer_accel`` per second.
 
 Default limits are those of an electric counterbalance or reach truck in automatic mode: 0.5 m/s² acceleration
 and 1.0 m/s² service braking (so 0.5 m from 1 m/s), a steering motor of 1.2 rad/s (≈ 70°/s) and 6 rad/s²,
@@ -66,20 +67,30 @@ def motors_step(state: MotorState, v_setpoint: Real, delta_setpoint: Real, limit
     target = np.clip(target, -limits.drive_speed_max, limits.drive_speed_max)
     error = target - np.asarray(state.v)
     demand = limits.drive_kp * error + limits.drive_ki * state.v_integral
-    speeding_up = np.multiply(demand, state.v) > 0.0
+    speeding_up = np.multiply(demand, state.v) >= 0.0
     accel_cap = np.where(speeding_up, limits.drive_accel, limits.drive_decel)
     accel = np.clip(demand, -accel_cap, accel_cap)
     saturated = np.abs(demand) > accel_cap
-    v_integral = np.where(saturated | (target == 0.0), np.where(target == 0.0, 0.0, state.v_integral),
-                          state.v_integral + error * dt)
+    v_integral = np.where(
+        saturated | (target == 0.0),
+        np.where(target == 0.0, 0.0, state.v_integral),
+        state.v_integral + error * dt,
+    )
     v = np.clip(state.v + accel * dt, -limits.drive_speed_max, limits.drive_speed_max)
     # At a stop request the brake holds the truck instead of letting the loop oscillate around zero.
-    v = np.where((target == 0.0) & (np.abs(v) < limits.drive_decel * dt), 0.0, v)
+    v = np.where((target == 0.0) & (np.abs(state.v) <= limits.drive_decel * dt), 0.0, v)
 
-    rate_demand = np.clip(limits.steer_kp * (delta_setpoint - np.asarray(state.delta)), -limits.steer_rate,
-                          limits.steer_rate)
+    error_delta = np.clip(delta_setpoint, -limits.steer_max, limits.steer_max) - np.asarray(state.delta)
+    # Proportional demand, capped by the rate limit and by the speed from which the motor can still stop
+    # at its acceleration limit before the target (no overshoot into the end stop).
+    a_dt = limits.steer_accel * dt
+    reachable = 0.5 * (np.sqrt(a_dt * a_dt + 8.0 * limits.steer_accel * np.abs(error_delta)) - a_dt)
+    rate_demand = np.sign(error_delta) * np.minimum(
+        np.minimum(limits.steer_kp * np.abs(error_delta), limits.steer_rate), reachable
+    )
     max_change = limits.steer_accel * dt
     rate = np.clip(rate_demand, state.delta_rate - max_change, state.delta_rate + max_change)
     delta = np.clip(state.delta + rate * dt, -limits.steer_max, limits.steer_max)
-    rate = np.where(np.abs(delta) >= limits.steer_max, 0.0, rate)
+    at_stop = ((delta >= limits.steer_max) & (rate > 0)) | ((delta <= -limits.steer_max) & (rate < 0))
+    rate = np.where(at_stop, 0.0, rate)
     return MotorState(v=v, v_integral=v_integral, delta=delta, delta_rate=rate)

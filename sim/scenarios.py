@@ -28,7 +28,9 @@ RING_HEADINGS = 12
 
 
 def ring_starts(
-    distances: tuple[float, ...] = RING_DISTANCES, bearings: int = RING_BEARINGS, headings: int = RING_HEADINGS
+    distances: tuple[float, ...] = RING_DISTANCES,
+    bearings: int = RING_BEARINGS,
+    headings: int = RING_HEADINGS,
 ) -> tuple[Pose, ...]:
     """Start poses around a goal at the origin: every distance × bearing × heading (evenly spaced)."""
     poses = []
@@ -72,10 +74,16 @@ EXPERIMENT = Scenario(
 SCENARIOS: dict[str, Scenario] = {
     "paper-sim-none": _paper_sim("paper-sim-none", MeasurementNoise(), InputDisturbance(), "no noise"),
     "paper-sim-random": _paper_sim(
-        "paper-sim-random", PAPER_RANDOM_NOISE, PAPER_RANDOM_DISTURBANCE, "uniform random noise and disturbances ±0.01"
+        "paper-sim-random",
+        PAPER_RANDOM_NOISE,
+        PAPER_RANDOM_DISTURBANCE,
+        "uniform random noise and disturbances ±0.01",
     ),
     "paper-sim-constant": _paper_sim(
-        "paper-sim-constant", PAPER_CONSTANT_NOISE, PAPER_CONSTANT_DISTURBANCE, "constant noise and disturbances 0.01"
+        "paper-sim-constant",
+        PAPER_CONSTANT_NOISE,
+        PAPER_CONSTANT_DISTURBANCE,
+        "constant noise and disturbances 0.01",
     ),
     "paper-experiment": EXPERIMENT,
     "ring": replace(

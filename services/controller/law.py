@@ -39,7 +39,9 @@ MODE_NAMES = ("global", "local", "settled")
 
 def wrap_angle(angle: Real) -> Real:
     """Wrap to (−π, π]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)  # type: ignore[no-any-return]
+    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
+    # mod() may round up to 2π for inputs just above −π; fold that case back to π.
+    return np.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
 
 
 @dataclass(frozen=True)
@@ -65,23 +67,23 @@ def navigation(x: Real, y: Real, theta: Real, goal_x: Real, goal_y: Real, goal_t
 
 def lyapunov_global(nav: Navigation, gains: Gains) -> Real:
     """V_g of eq. (10): ρ²/2 + (k_φ φ² + α²)/2."""
-    return 0.5 * nav.rho**2 + 0.5 * (gains.k_phi * nav.phi**2 + nav.alpha**2)  # type: ignore[no-any-return]
+    return 0.5 * nav.rho**2 + 0.5 * (gains.k_phi * nav.phi**2 + nav.alpha**2)
 
 
 def lyapunov_local(nav: Navigation) -> Real:
     """V_l of eq. (23): (ρ² + θ_e²)/2."""
-    return 0.5 * (nav.rho**2 + nav.theta_e**2)  # type: ignore[no-any-return]
+    return 0.5 * (nav.rho**2 + nav.theta_e**2)
 
 
 def drive_speed(nav: Navigation, gains: Gains) -> Real:
     """Drive law (11), v = k_v ρ cos α, saturated to |v| ≤ v_max."""
-    return np.clip(gains.k_v * nav.rho * np.cos(nav.alpha), -gains.v_max, gains.v_max)  # type: ignore[no-any-return]
+    return np.clip(gains.k_v * nav.rho * np.cos(nav.alpha), -gains.v_max, gains.v_max)
 
 
 def _atan_of_ratio(num: Real, den: Real) -> Real:
     """atan(num / den) without dividing: finite for den = 0 (±π/2, or 0 when num = 0 too)."""
     sign = np.where(np.less(den, 0.0), -1.0, 1.0)
-    return np.arctan2(num * sign, np.abs(den))  # type: ignore[no-any-return]
+    return np.arctan2(num * sign, np.abs(den))
 
 
 def steer_global(nav: Navigation, v: Real, gains: Gains) -> Real:
@@ -94,7 +96,7 @@ def steer_global(nav: Navigation, v: Real, gains: Gains) -> Real:
     sinc_alpha = np.sinc(np.divide(nav.alpha, np.pi))
     num = gains.l * (k * nav.alpha * nav.rho + v * (nav.alpha + gains.k_phi * nav.phi) * sinc_alpha)
     den = np.multiply(v, nav.rho)
-    return -_atan_of_ratio(num, den)  # type: ignore[operator]
+    return -_atan_of_ratio(num, den)
 
 
 def steer_local(nav: Navigation, v: Real, gains: Gains) -> Real:
@@ -106,10 +108,10 @@ def in_local_set(nav: Navigation, gains: Gains, was_local: Flag = False, hystere
     """Membership of Ω_l = {ρ < ε_p, |θ_e| < ε_θe}; with hysteresis the set grows by (1 + h) once inside."""
     enter = np.less(nav.rho, gains.eps_p) & np.less(np.abs(nav.theta_e), gains.eps_theta)
     if hysteresis <= 0.0:
-        return enter  # type: ignore[no-any-return]
+        return enter
     grow = 1.0 + hysteresis
     stay = np.less(nav.rho, gains.eps_p * grow) & np.less(np.abs(nav.theta_e), gains.eps_theta * grow)
-    return np.where(was_local, stay, enter)  # type: ignore[no-any-return]
+    return np.where(was_local, stay, enter)
 
 
 @dataclass(frozen=True)
@@ -160,6 +162,8 @@ def update(
     gains, options = params.gains, params.options
     nav = navigation(x, y, theta, goal.x, goal.y, goal.theta)
     v = drive_speed(nav, gains)
+    local: Flag
+    delta_raw: Real
     if params.controller == "hybrid":
         local = in_local_set(nav, gains, state.local, options.hysteresis)
         delta_raw = np.where(local, steer_local(nav, v, gains), steer_global(nav, v, gains))

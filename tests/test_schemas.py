@@ -1,0 +1,248 @@
+"""Messages: JSON round trips, the validation rules of DESIGN §2, and the key table."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from pydantic import ValidationError
+
+from schemas import (
+    ALL_MODELS,
+    KEY_TABLE,
+    ActuatorFeedback,
+    ControllerState,
+    DriveCommand,
+    EStop,
+    Goal,
+    GoalReply,
+    GoalStatus,
+    Health,
+    Message,
+    MessageRejected,
+    Pose2D,
+    StatusBits,
+    decode,
+    match_key,
+    model_for_key,
+)
+
+EXAMPLES: dict[type[Message], dict[str, object]] = {
+    Pose2D: dict(
+        stamp=1_700_000_000_000_000_000,
+        x=-5.47,
+        y=2.19,
+        theta=-1.414,
+        quality=85,
+        reflectors=4,
+        source="nav200",
+    ),
+    DriveCommand: dict(stamp=2, vehicle="forklift-1", seq=7, v=0.5, delta=-0.3, mode="global", pose_stamp=1),
+    ControllerState: dict(
+        stamp=3,
+        vehicle="forklift-1",
+        rho=1.0,
+        phi=0.1,
+        alpha=-0.2,
+        theta_e=0.3,
+        V_g=1.2,
+        V_l=0.6,
+        v=0.4,
+        delta=0.1,
+        mode="local",
+        goal_id="g-1",
+        reason="entered local set",
+    ),
+    Goal: dict(
+        stamp=4,
+        goal_id="g-1",
+        vehicle="any",
+        x=1.0,
+        y=2.0,
+        theta=math.pi,
+        tolerance_position=0.02,
+        tolerance_heading=0.01,
+        queue="enqueue",
+        controller="hybrid",
+        timeout=120.0,
+    ),
+    GoalReply: dict(stamp=5, goal_id="g-1", accepted=False, reason="goal outside the workspace"),
+    GoalStatus: dict(
+        stamp=6,
+        vehicle="forklift-2",
+        goal_id="g-1",
+        state="succeeded",
+        error_position=0.01,
+        error_heading=-0.004,
+        accepted_at=1,
+        started_at=2,
+        ended_at=6,
+    ),
+    StatusBits: dict(ready=True, enabled=True, estop=False),
+    ActuatorFeedback: dict(
+        stamp=7,
+        vehicle="forklift-1",
+        v=0.3,
+        delta=0.2,
+        v_setpoint=0.31,
+        delta_setpoint=0.21,
+        status={"ready": True, "enabled": True},
+        faults=["drive_fault"],
+        heartbeat_echo=65535,
+        odometer=1234.5,
+    ),
+    EStop: dict(stamp=8, vehicle="forklift-1", engaged=True, source="cli", reason="operator"),
+    Health: dict(
+        stamp=9,
+        service="localisation",
+        vehicle="_",
+        rx=10,
+        tx=9,
+        rejected={"malformed_json": 1},
+        overruns=0,
+        counters={"polls": 10},
+        uptime=3.5,
+    ),
+}
+
+
+def test_every_model_has_an_example() -> None:
+    assert set(EXAMPLES) == set(ALL_MODELS)
+
+
+@pytest.mark.parametrize("model", ALL_MODELS, ids=lambda m: m.__name__)
+def test_round_trip_through_json(model: type[Message]) -> None:
+    message = model(**EXAMPLES[model])
+    payload = message.to_json()
+    data = json.loads(payload)
+    assert data["schema"] == model.SCHEMA
+    assert data["version"] == 1
+    assert decode(model, payload) == message
+
+
+@pytest.mark.parametrize("model", ALL_MODELS, ids=lambda m: m.__name__)
+def test_json_schema_pins_name_and_version(model: type[Message]) -> None:
+    schema = model.model_json_schema()
+    assert schema["properties"]["schema"]["const"] == model.SCHEMA
+    assert schema["properties"]["version"]["const"] == 1
+    assert schema["additionalProperties"] is False
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_floats_are_rejected(bad: float) -> None:
+    with pytest.raises(ValidationError, match="finite"):
+        Pose2D(**{**EXAMPLES[Pose2D], "x": bad})
+    payload = json.dumps({**EXAMPLES[DriveCommand], "v": "NaN"})
+    with pytest.raises(MessageRejected) as info:
+        decode(DriveCommand, payload.encode())
+    assert info.value.reason.startswith("invalid:v")
+
+
+def test_nan_literal_in_json_is_rejected() -> None:
+    text = Pose2D(**EXAMPLES[Pose2D]).to_json().replace(b"-5.47", b"NaN")
+    with pytest.raises(MessageRejected):
+        decode(Pose2D, text)
+
+
+def test_wrong_types_are_rejected_with_field_name() -> None:
+    with pytest.raises(MessageRejected) as info:
+        decode(Pose2D, json.dumps({**EXAMPLES[Pose2D], "quality": "high"}).encode())
+    assert "quality" in info.value.reason
+    with pytest.raises(ValidationError):
+        Pose2D(**{**EXAMPLES[Pose2D], "stamp": 1.5})  # stamps are integer nanoseconds
+
+
+def test_unknown_fields_are_rejected() -> None:
+    with pytest.raises(MessageRejected) as info:
+        decode(Goal, json.dumps({**EXAMPLES[Goal], "speed": 3}).encode())
+    assert "extra_forbidden" in info.value.reason
+
+
+@pytest.mark.parametrize("angle", [math.pi + 1e-9, -math.pi, 4.0, -7.0])
+def test_out_of_range_angles_are_rejected(angle: float) -> None:
+    with pytest.raises(ValidationError, match=r"outside \(-pi, pi\]"):
+        Goal(**{**EXAMPLES[Goal], "theta": angle})
+
+
+def test_pi_itself_is_a_valid_angle() -> None:
+    assert Goal(**{**EXAMPLES[Goal], "theta": math.pi}).theta == math.pi
+
+
+def test_oversize_strings_are_rejected() -> None:
+    with pytest.raises(ValidationError, match="at most 256"):
+        GoalReply(**{**EXAMPLES[GoalReply], "reason": "x" * 257})
+    with pytest.raises(ValidationError):
+        DriveCommand(**{**EXAMPLES[DriveCommand], "vehicle": "a" * 64})
+
+
+@pytest.mark.parametrize("vehicle", ["Forklift", "-x", "", "a/b", "fork lift"])
+def test_bad_vehicle_ids_are_rejected(vehicle: str) -> None:
+    with pytest.raises(ValidationError, match="pattern"):
+        EStop(**{**EXAMPLES[EStop], "vehicle": vehicle})
+
+
+def test_a_payload_of_one_type_does_not_validate_as_another() -> None:
+    payload = EStop(**EXAMPLES[EStop]).to_json()
+    with pytest.raises(MessageRejected):
+        decode(Goal, payload)
+    forged = json.dumps({**EXAMPLES[Pose2D], "schema": "forkfleet.Truth"}).encode()
+    with pytest.raises(MessageRejected, match=r"expected 'forkfleet\.Pose2D'"):
+        decode(Pose2D, forged)
+    newer = json.dumps({**EXAMPLES[Pose2D], "version": 2}).encode()
+    with pytest.raises(MessageRejected, match="version 2 is not supported"):
+        decode(Pose2D, newer)
+
+
+def test_malformed_json_has_its_own_reason() -> None:
+    for payload in (b"{", b"\xff\xfe", b""):
+        with pytest.raises(MessageRejected) as info:
+            decode(Pose2D, payload)
+        assert info.value.reason == "malformed_json"
+
+
+def test_messages_are_immutable() -> None:
+    pose = Pose2D(**EXAMPLES[Pose2D])
+    with pytest.raises(ValidationError):
+        pose.x = 3.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("key", "model", "vehicle", "service"),
+    [
+        ("fleet/forklift-1/pose", Pose2D, "forklift-1", None),
+        ("fleet/forklift-1/cmd", DriveCommand, "forklift-1", None),
+        ("fleet/forklift-1/state", ControllerState, "forklift-1", None),
+        ("fleet/forklift-1/goal", Goal, "forklift-1", None),
+        ("fleet/forklift-1/goal/status", GoalStatus, "forklift-1", None),
+        ("fleet/forklift-1/feedback", ActuatorFeedback, "forklift-1", None),
+        ("fleet/forklift-1/estop", EStop, "forklift-1", None),
+        ("fleet/forklift-1/truth", Pose2D, "forklift-1", None),
+        ("fleet/forklift-1/health/plc", Health, "forklift-1", "plc"),
+        ("fleet/_/health/recorder", Health, "_", "recorder"),
+    ],
+)
+def test_key_table_resolves_every_key(key: str, model: type[Message], vehicle: str, service: str | None) -> None:
+    found = match_key(key)
+    assert found is not None
+    assert found.spec.model is model
+    assert (found.vehicle, found.service) == (vehicle, service)
+    assert found.spec.key(vehicle, service) == key
+
+
+@pytest.mark.parametrize(
+    "key",
+    ["fleet/_/pose", "fleet/Bad/pose", "fleet/forklift-1", "other/forklift-1/pose", "fleet/forklift-1/x"],
+)
+def test_key_table_refuses_unknown_keys(key: str) -> None:
+    assert model_for_key(key) is None
+
+
+def test_liveliness_keys_carry_no_model_and_root_is_configurable() -> None:
+    found = match_key("site7/forklift-3/alive/controller", root="site7")
+    assert found is not None and found.spec.kind == "liveliness" and found.spec.model is None
+    assert match_key("site7/forklift-3/pose", root="fleet") is None
+    names = [spec.name for spec in KEY_TABLE]
+    assert len(names) == len(set(names))
+    with pytest.raises(ValueError, match="invalid vehicle id"):
+        KEY_TABLE[0].key("Not Valid")

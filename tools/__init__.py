@@ -1,0 +1,1 @@
+"""forkfleet tools: the ``forkfleet`` CLI, paper reproduction, Monte Carlo and benchmarks."""

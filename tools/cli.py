@@ -1,0 +1,64 @@
+"""``forkfleet``: one command, with a subcommand per tool.
+
+Examples::
+
+    forkfleet sim --scenario paper-experiment --json
+    forkfleet montecarlo --scenario ring --runs 864
+    forkfleet paper --out paper-out
+    forkfleet tune --noise-position 0.008 --noise-heading 0.1deg --noise-speed 0.01 --noise-steer 0.01 \\
+        --gains paper-experiment
+    forkfleet bench sim
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# subcommand -> (module, one-line help); modules are imported only when their command runs.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "sim": ("tools.simulate", "run one offline closed-loop simulation"),
+    "montecarlo": ("tools.montecarlo", "run many simulations at once (numpy batch)"),
+    "paper": ("tools.paper", "reproduce the paper's figures and claims"),
+    "tune": ("tools.tune", "derive Ω_l thresholds from noise bounds"),
+    "bench": ("tools.bench", "run a benchmark and write bench-results/NAME.json"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="forkfleet", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("command", choices=sorted(COMMANDS), help="subcommand")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        parser = build_parser()
+        parser.print_help()
+        print("\ncommands:")
+        for name, (_, text) in COMMANDS.items():
+            print(f"  {name:12s} {text}")
+        return 0 if args else 2
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        print(f"forkfleet: unknown command {name!r}; commands: {', '.join(COMMANDS)}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    sub = module.build_parser(
+        argparse.ArgumentParser(
+            prog=f"forkfleet {name}",
+            description=module.__doc__,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+    )
+    code: int = module.run(sub.parse_args(rest))
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,233 @@
+"""``forkfleet paper``: the paper's figures and claims, reproduced and put beside what we measure.
+
+Examples::
+
+    forkfleet paper --out paper-out
+    forkfleet paper --out paper-out --runs 10000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from sim.closed_loop import RunResult, Scenario, simulate, simulate_batch
+from sim.scenarios import scenario
+from tools.args import positive_int
+from tools.montecarlo import summarize
+
+CONTROLLERS = ("global", "hybrid")
+
+
+def with_controller(s: Scenario, controller: str) -> Scenario:
+    return replace(s, params=replace(s.params, controller=controller))  # type: ignore[arg-type]
+
+
+def run_pair(name: str, seed: int = 0) -> dict[str, RunResult]:
+    """The scenario under the global controller (18) and the hybrid (28), same seed."""
+    return {c: simulate(with_controller(scenario(name), c), seed=seed) for c in CONTROLLERS}
+
+
+def _figures(out: Path, pairs: dict[str, dict[str, RunResult]]) -> list[str]:
+    from tools.plots import plot_inputs, plot_path, plot_states
+
+    made = []
+    specs = (
+        ("paper-sim-random", "fig2_random_paths.png", plot_path, "Fig. 2: random noise and disturbances"),
+        ("paper-sim-random", "fig3_random_states.png", plot_states, "Fig. 3: X, Y, θ (random)"),
+        ("paper-sim-random", "fig4_random_inputs.png", plot_inputs, "Fig. 4: v and δ (random)"),
+        (
+            "paper-sim-constant",
+            "fig5_constant_paths.png",
+            plot_path,
+            "Fig. 5: constant noise and disturbances",
+        ),
+        ("paper-sim-constant", "fig6_constant_states.png", plot_states, "Fig. 6: X, Y, θ (constant)"),
+        ("paper-sim-constant", "fig7_constant_inputs.png", plot_inputs, "Fig. 7: v and δ (constant)"),
+        ("paper-experiment", "fig9_experiment_paths.png", plot_path, "Fig. 9: experiment scenario, X–Y"),
+        ("paper-experiment", "fig10_experiment_states.png", plot_states, "Fig. 10: experiment, X, Y, θ"),
+        ("paper-experiment", "fig10_experiment_inputs.png", plot_inputs, "Fig. 10: experiment, v and δ"),
+    )
+    for name, filename, plot, title in specs:
+        results = [pairs[name][c] for c in CONTROLLERS]
+        plot(results, out / filename, f"{title} — global (18) left, hybrid (28) right")
+        made.append(filename)
+    return made
+
+
+def _ratio(a: float, b: float) -> float | None:
+    return a / b if b > 0 else None
+
+
+def collect(runs: int, seed: int) -> dict[str, Any]:
+    """Every number that paper.md reports."""
+    names = ("paper-sim-none", "paper-sim-random", "paper-sim-constant", "paper-experiment")
+    pairs = {name: run_pair(name, seed) for name in names}
+    single = {name: {c: pairs[name][c].summary() for c in CONTROLLERS} for name in names}
+    batches: dict[str, Any] = {}
+    for name, n in (("paper-sim-random", runs), ("paper-experiment", runs), ("ring", 0)):
+        for c in CONTROLLERS:
+            s = with_controller(scenario(name), c)
+            count = n or len(s.starts)
+            started = time.perf_counter()
+            batch = simulate_batch(s, count, seed=seed)
+            batches[f"{name}/{c}"] = summarize(batch, time.perf_counter() - started)
+    printed = simulate(
+        replace(
+            scenario("paper-experiment"),
+            params=replace(
+                scenario("paper-experiment").params,
+                gains=replace(scenario("paper-experiment").params.gains, steering_form="printed"),
+            ),
+        ),
+        seed=seed,
+    ).summary()
+    constant = single["paper-sim-constant"]
+    return {
+        "seed": seed,
+        "single_runs": single,
+        "montecarlo": batches,
+        "experiment_printed_form": printed,
+        "constant_tail_ratio": _ratio(
+            constant["hybrid"]["steering_variation_tail"], constant["global"]["steering_variation_tail"]
+        ),
+        "_pairs": pairs,
+    }
+
+
+def _fmt(value: float | None, digits: int = 4) -> str:
+    return "—" if value is None else f"{value:.{digits}f}"
+
+
+def write_markdown(data: dict[str, Any], path: Path, figures: list[str]) -> None:
+    s = data["single_runs"]
+    mc = data["montecarlo"]
+    exp_h, exp_g = s["paper-experiment"]["hybrid"], s["paper-experiment"]["global"]
+    con_h, con_g = s["paper-sim-constant"]["hybrid"], s["paper-sim-constant"]["global"]
+    ran_h, ran_g = s["paper-sim-random"]["hybrid"], s["paper-sim-random"]["global"]
+    non_h, non_g = s["paper-sim-none"]["hybrid"], s["paper-sim-none"]["global"]
+    ratio = data["constant_tail_ratio"]
+    mce = mc["paper-experiment/hybrid"]
+    final = exp_h["final"]
+    within_reported = abs(final["x"]) <= 0.1 and abs(final["y"]) <= 0.05 and abs(final["theta"]) <= 0.01
+    lines = [
+        "# The paper's claims beside this implementation",
+        "",
+        "Made by `forkfleet paper` (seed "
+        f"{data['seed']}). Scenarios are defined in `sim/scenarios.py`; every number below is measured, none "
+        "is copied from the paper. Steering variation is Σ|Δδ| of the commanded steering over the last 10 s.",
+        "",
+        "The global steering law follows the derivation (13), k_α α / v; the paper prints (18) with "
+        "k_α α / (k_v v). They agree for the simulation gains (k_v = 1). For the experiment gains (k_v = 0.5) "
+        f"the printed form ends at {_fmt(data['experiment_printed_form']['error']['position'])} m / "
+        f"{_fmt(data['experiment_printed_form']['error']['orientation'])} rad "
+        f"against {_fmt(exp_h['error']['position'])} m / {_fmt(exp_h['error']['orientation'])} rad for (13).",
+        "",
+        "| paper's claim (section) | measured here | holds |",
+        "|---|---|---|",
+        f"| Without disturbances both controllers reach the goal (4.1) | global {_fmt(non_g['error']['position'])} m / "
+        f"{_fmt(non_g['error']['orientation'])} rad, hybrid {_fmt(non_h['error']['position'])} m / "
+        f"{_fmt(non_h['error']['orientation'])} rad | {non_g['converged'] and non_h['converged']} |",
+        f"| Random noise and disturbances (±0.01): both reach the goal, paths alike (Fig. 2) | global "
+        f"{_fmt(ran_g['error']['position'])} m / {_fmt(ran_g['error']['orientation'])} rad, hybrid "
+        f"{_fmt(ran_h['error']['position'])} m / {_fmt(ran_h['error']['orientation'])} rad | "
+        f"{ran_g['converged'] and ran_h['converged']} |",
+        f"| Random, {mc['paper-sim-random/hybrid']['runs']} noise seeds | within 0.05 m / 0.05 rad: global "
+        f"{100 * mc['paper-sim-random/global']['success_rate']:.1f} %, hybrid "
+        f"{100 * mc['paper-sim-random/hybrid']['success_rate']:.1f} %; position error p100 global "
+        f"{_fmt(mc['paper-sim-random/global']['error_position']['p100'])} m, hybrid "
+        f"{_fmt(mc['paper-sim-random/hybrid']['error_position']['p100'])} m; heading error p50 global "
+        f"{_fmt(mc['paper-sim-random/global']['error_orientation']['p50'])} rad, hybrid "
+        f"{_fmt(mc['paper-sim-random/hybrid']['error_orientation']['p50'])} rad. The misses are heading only: "
+        "once v is as small as the ±0.01 m/s speed disturbance, the heading drifts; a run whose |θ_e| stays above "
+        "ε_θe never switches and is then the global run | partly |",
+        f"| Random: global δ oscillates, hybrid δ only slightly after the switch (Fig. 4) | steering variation "
+        f"global {_fmt(ran_g['steering_variation_tail'], 2)} rad, hybrid {_fmt(ran_h['steering_variation_tail'], 2)} "
+        "rad: the hybrid's δ_l = atan(l k_θ θ_e / (k_v v)) swings to ±δ_max whenever the noise flips the sign of "
+        "v near the goal | partly |",
+        f"| Constant noise and disturbances (0.01): the global law keeps turning at the goal (Fig. 5) | global "
+        f"steering variation {_fmt(con_g['steering_variation_tail'], 2)} rad, final heading error "
+        f"{_fmt(con_g['error']['orientation'])} rad | {con_g['steering_variation_tail'] > 1.0} |",
+        f"| Constant: the hybrid stays in Ω_l with steady steering (Figs. 5–7) | hybrid steering variation "
+        f"{_fmt(con_h['steering_variation_tail'], 6)} rad = {_fmt(None if ratio is None else 100 * ratio, 4)} % of "
+        f"the global's; {con_h['switches']} switch, {_fmt(con_h['local_fraction'], 2)} of the run in Ω_l | "
+        f"{ratio is not None and ratio <= 0.01 and con_h['switches'] == 1} |",
+        f"| Experiment: final (0.1 m, 0.05 m, 0.01 rad) at 80 s (4.2) | hybrid final ({_fmt(exp_h['final']['x'])}, "
+        f"{_fmt(exp_h['final']['y'])}, {_fmt(exp_h['final']['theta'])}); error {_fmt(exp_h['error']['position'])} m"
+        f" / {_fmt(exp_h['error']['orientation'])} rad | "
+        f"{within_reported} |",
+        f"| Experiment: the truck does not escape Ω_l once inside (4.2) | {exp_h['switches']} switches between "
+        f"global and local | {exp_h['switches'] == 1} |",
+        f"| Experiment, {mce['runs']} noise seeds (Monte Carlo) | within 0.02 m / 0.01 rad: "
+        f"{100 * mce['success_rate']:.1f} %; heading error p50 {_fmt(mce['error_orientation']['p50'])}, p99 "
+        f"{_fmt(mce['error_orientation']['p99'])} rad; position p99 {_fmt(mce['error_position']['p99'])} m | — |",
+        f"| Experiment under the global law alone (not in the paper) | error {_fmt(exp_g['error']['position'])} m / "
+        f"{_fmt(exp_g['error']['orientation'])} rad | — |",
+        "",
+        "## Known limits of the paper's law: the ring",
+        "",
+        "Start poses at 1–6 m in 12 bearings × 12 headings around the goal, experiment gains, limits, NAV200 noise "
+        "and the motor model, 120 s (`forkfleet montecarlo --scenario ring`).",
+        "",
+        "| controller | reaches 0.02 m / 0.01 rad | fails on position only | on heading only | on both | "
+        "time to goal p50 / p90 [s] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in CONTROLLERS:
+        r = mc[f"ring/{c}"]
+        f = r["failures"]
+        ttg = r["time_to_goal"] or {}
+        lines.append(
+            f"| {c} | {100 * r['success_rate']:.1f} % of {r['runs']} | {f['position_only']} | {f['heading_only']} | "
+            f"{f['position_and_heading']} | {_fmt(ttg.get('p50'), 1)} / {_fmt(ttg.get('p90'), 1)} |"
+        )
+    lines += [
+        "",
+        "Where it fails: the drive law v = k_v ρ cos α vanishes when the goal is abeam (α = ±π/2) and the "
+        "position converges long before the heading, so the truck comes to rest with a heading error; a goal "
+        "behind the truck makes the law steer to the stop instead of reversing. The next issue's `robust` mode "
+        "addresses these.",
+        "",
+        "## Figures",
+        "",
+        *[f"- `{name}`" for name in figures],
+        "",
+    ]
+    path.write_text("\n".join(lines))
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet paper", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument(
+        "--runs",
+        type=positive_int,
+        default=1000,
+        help="Monte Carlo runs of the experiment scenario (default 1000)",
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    data = collect(args.runs, args.seed)
+    pairs = data.pop("_pairs")
+    figures = _figures(out, pairs)
+    (out / "paper.json").write_text(json.dumps(data, indent=2))
+    write_markdown(data, out / "paper.md", figures)
+    print(f"figures: {', '.join(str(out / f) for f in figures)}")
+    print(f"metrics: {out / 'paper.json'}")
+    print(f"claims:  {out / 'paper.md'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
