@@ -24,6 +24,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "paper": ("tools.paper", "reproduce the paper's figures and claims"),
     "tune": ("tools.tune", "derive Ω_l thresholds from noise bounds"),
     "bench": ("tools.bench", "run a benchmark and write bench-results/NAME.json"),
+    "nav200": ("tools.nav200_cmd", "NAV200 tools: decode telegrams, probe a sensor, run the emulator"),
+    "router": ("tools.router", "a Zenoh router in a Python session"),
+    "localisation": ("services.localisation.main", "the localisation service (NAV200 → pose)"),
 }
 
 

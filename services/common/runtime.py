@@ -1,0 +1,144 @@
+"""The Zenoh side of a service: session, liveliness token, typed publishers and subscribers, 1 Hz health.
+
+Callbacks never block and never raise: a payload that fails validation is dropped and counted in
+``Health.rejected`` by reason (and logged once per reason per second).
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from collections.abc import Callable
+from types import FrameType, TracebackType
+from typing import Any, TypeVar
+
+from schemas import Message, MessageRejected, decode
+from schemas.keys import ALIVE, HEALTH, KeySpec
+from services.common.health import HealthTracker
+from services.common.zenoh_config import ZenohSettings
+
+log = logging.getLogger(__name__)
+M = TypeVar("M", bound=Message)
+
+
+class ServiceRuntime:
+    """Context manager around one service's Zenoh session.
+
+    ``with ServiceRuntime("localisation", "forklift-1", settings) as rt: ...`` opens the session, declares
+    ``<root>/<vehicle>/alive/<service>``, publishes ``Health`` every ``health_period`` seconds, and on exit
+    undeclares everything and closes the session.
+    """
+
+    def __init__(self, service: str, vehicle: str, settings: ZenohSettings, health_period: float = 1.0) -> None:
+        self.service = service
+        self.vehicle = vehicle
+        self.settings = settings
+        self.root = settings.root
+        self.health = HealthTracker(service, vehicle)
+        self.stop_event = threading.Event()
+        self._health_period = health_period
+        self._session: Any = None
+        self._declared: list[Any] = []
+        self._publishers: dict[str, Any] = {}
+        self._health_thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    # -- lifecycle -------------------------------------------------------------------------------------------
+    def __enter__(self) -> ServiceRuntime:
+        import zenoh
+
+        zenoh.init_log_from_env_or("error")
+        self._session = zenoh.open(self.settings.build())
+        self._declared.append(self._session.liveliness().declare_token(self.key(ALIVE, service=self.service)))
+        self._health_thread = threading.Thread(target=self._health_loop, name=f"{self.service}-health", daemon=True)
+        self._health_thread.start()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        self.stop_event.set()
+        if self._health_thread is not None:
+            self._health_thread.join(timeout=2.0)
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except Exception as error:  # noqa: BLE001 - best effort on shutdown, reported
+                log.debug("undeclare failed: %s", error)
+        self._declared.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+
+    def install_signal_handlers(self) -> None:
+        """SIGINT and SIGTERM set ``stop_event`` (call from the main thread)."""
+
+        def handler(signum: int, frame: FrameType | None) -> None:
+            log.info("%s: signal %d, stopping", self.service, signum)
+            self.stop_event.set()
+
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
+
+    @property
+    def session(self) -> Any:
+        if self._session is None:
+            raise RuntimeError("the runtime is not open")
+        return self._session
+
+    # -- keys and messages -------------------------------------------------------------------------------------
+    def key(self, spec: KeySpec, vehicle: str | None = None, service: str | None = None) -> str:
+        return spec.key(vehicle or self.vehicle, service, self.root)
+
+    def _publisher(self, key: str) -> Any:
+        with self._lock:
+            publisher = self._publishers.get(key)
+            if publisher is None:
+                publisher = self.session.declare_publisher(key)
+                self._declared.append(publisher)
+                self._publishers[key] = publisher
+            return publisher
+
+    def publish(self, spec: KeySpec, message: Message, vehicle: str | None = None) -> None:
+        self._publisher(self.key(spec, vehicle)).put(message.to_json())
+        self.health.sent()
+
+    def subscribe(
+        self, spec: KeySpec, callback: Callable[[Message, str], None], vehicle: str | None = None
+    ) -> None:
+        """Subscribe to ``spec`` for one vehicle (``*`` for all); ``callback(message, key)`` gets valid messages."""
+        model = spec.model
+        if model is None:
+            raise ValueError(f"{spec.name} carries no messages")
+        expr = spec.pattern(vehicle or self.vehicle, self.root)
+
+        def on_sample(sample: Any) -> None:
+            self.health.received()
+            try:
+                message = decode(model, sample.payload.to_bytes())
+            except MessageRejected as error:
+                self.health.reject(error.reason, f"{sample.key_expr}: {error.detail}")
+                return
+            try:
+                callback(message, str(sample.key_expr))
+            except Exception:  # noqa: BLE001 - a callback must never take the service down
+                self.health.reject("callback_error", str(sample.key_expr))
+                log.exception("%s: callback for %s failed", self.service, sample.key_expr)
+
+        self._declared.append(self.session.declare_subscriber(expr, on_sample))
+
+    def declare(self, entity: Any) -> Any:
+        """Keep ``entity`` (a queryable, a token…) to undeclare it on exit."""
+        self._declared.append(entity)
+        return entity
+
+    # -- health ----------------------------------------------------------------------------------------------
+    def publish_health(self) -> None:
+        key = HEALTH.key(self.vehicle, self.service, self.root)
+        self._publisher(key).put(self.health.message().to_json())
+
+    def _health_loop(self) -> None:
+        while not self.stop_event.wait(self._health_period):
+            try:
+                self.publish_health()
+            except Exception:  # noqa: BLE001 - health is best effort and must not kill the service
+                log.exception("%s: health publication failed", self.service)

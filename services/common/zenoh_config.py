@@ -1,0 +1,94 @@
+"""Layered Zenoh configuration, as zenoh-python's examples do it: a config file, then ``--connect``,
+``--listen``, ``--mode``, then ``--cfg key:json5`` overrides. Multicast scouting is off unless asked for.
+
+The default endpoint comes from ``FORKFLEET_ZENOH_CONNECT`` (comma-separated) or ``tcp/127.0.0.1:7447``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+ENV_CONNECT = "FORKFLEET_ZENOH_CONNECT"
+ENV_ROOT = "FORKFLEET_ROOT"
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    config_file: str | None = None
+    mode: str = "client"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    overrides: tuple[tuple[str, str], ...] = ()
+    scouting: bool = False
+    root: str = "fleet"
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def endpoints(self) -> tuple[str, ...]:
+        if self.connect:
+            return self.connect
+        if self.mode == "router" or self.listen:
+            return ()
+        env = os.environ.get(ENV_CONNECT, "")
+        return tuple(e for e in env.split(",") if e) or (DEFAULT_ENDPOINT,)
+
+    def build(self) -> Any:
+        """The ``zenoh.Config`` (imported here so pure modules need not import zenoh)."""
+        import zenoh
+
+        config = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        config.insert_json5("mode", json.dumps(self.mode))
+        endpoints = self.endpoints()
+        if endpoints:
+            config.insert_json5("connect/endpoints", json.dumps(list(endpoints)))
+        if self.listen:
+            config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        if not self.scouting:
+            config.insert_json5("scouting/multicast/enabled", "false")
+        for key, value in self.overrides:
+            config.insert_json5(key, value)
+        return config
+
+
+def _override(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition(":")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"--cfg wants KEY:JSON5, got {text!r}")
+    try:
+        json.loads(value)
+    except ValueError:
+        pass  # JSON5 is looser than JSON; zenoh checks it when the session opens
+    return key, value
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser, config_flags: tuple[str, ...] = ("--zenoh-config",)) -> None:
+    """Add the Zenoh flags; ``config_flags`` names the config-file flag (``--config`` where no service config
+    takes that name)."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument(*config_flags, dest="zenoh_config", metavar="FILE", help="Zenoh JSON5 configuration file")
+    group.add_argument("--mode", dest="zenoh_mode", choices=("client", "peer", "router"), default="client",
+                       help="Zenoh session mode (default client)")
+    group.add_argument("--connect", dest="zenoh_connect", action="append", default=[], metavar="ENDPOINT",
+                       help=f"endpoint to connect to (repeatable; default ${ENV_CONNECT} or {DEFAULT_ENDPOINT})")
+    group.add_argument("--listen", dest="zenoh_listen", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to listen on (repeatable)")
+    group.add_argument("--cfg", dest="zenoh_cfg", action="append", default=[], type=_override,
+                       metavar="KEY:JSON5", help="Zenoh configuration override (repeatable)")
+    group.add_argument("--scouting", action="store_true", help="enable multicast scouting (off by default)")
+    group.add_argument("--root", default=os.environ.get(ENV_ROOT, "fleet"), help="key root (default fleet)")
+
+
+def settings_from_args(args: argparse.Namespace) -> ZenohSettings:
+    return ZenohSettings(
+        config_file=args.zenoh_config,
+        mode=args.zenoh_mode,
+        connect=tuple(args.zenoh_connect),
+        listen=tuple(args.zenoh_listen),
+        overrides=tuple(args.zenoh_cfg),
+        scouting=args.scouting,
+        root=args.root,
+    )

@@ -1,0 +1,1 @@
+"""The localisation process: NAV200 codec and driver, and the service that publishes ``Pose2D``."""

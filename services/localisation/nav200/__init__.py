@@ -1,0 +1,1 @@
+"""SICK NAV200 protocol: tables (``tables``), pure codec (``codec``), serial driver (``driver``)."""

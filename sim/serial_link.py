@@ -1,0 +1,195 @@
+"""Serve a byte-stream device (an emulator) on a pseudo-terminal or a TCP port, like a real serial line or a
+serial device server. The device side is a factory of per-connection sessions: ``bytes in -> replies out``.
+
+A pty is put in raw mode and published under a stable symlink, so a test can make the port vanish and return
+at the same path (as a USB adapter does under ``/dev/serial/by-id``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import select
+import socket
+import threading
+import time
+import tty
+from collections.abc import Callable
+from pathlib import Path
+from typing import Protocol
+
+log = logging.getLogger(__name__)
+
+
+class ByteSession(Protocol):
+    def on_bytes(self, data: bytes) -> list[tuple[float, bytes]]:
+        """Replies to the bytes received so far, each with the delay before it is written."""
+        ...
+
+
+SessionFactory = Callable[[], ByteSession]
+
+
+class PtyLink:
+    """A pseudo-terminal whose slave end is the device's port; ``path`` is a stable symlink to it."""
+
+    def __init__(self, factory: SessionFactory, link: Path | None = None) -> None:
+        self.factory = factory
+        self.link = link
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    @property
+    def path(self) -> str:
+        if self.link is not None:
+            return str(self.link)
+        assert self._slave is not None
+        return os.ttyname(self._slave)
+
+    def start(self) -> PtyLink:
+        master, slave = os.openpty()
+        tty.setraw(master)
+        tty.setraw(slave)
+        self._master, self._slave = master, slave
+        if self.link is not None:
+            tmp = self.link.with_suffix(".tmp")
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            tmp.symlink_to(os.ttyname(slave))
+            tmp.replace(self.link)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="pty-link", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Close the pty: the port vanishes (a client's reads and writes fail)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._master = self._slave = None
+        if self.link is not None:
+            with contextlib.suppress(FileNotFoundError):
+                self.link.unlink()
+
+    def __enter__(self) -> PtyLink:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _run(self) -> None:
+        session = self.factory()
+        master = self._master
+        assert master is not None
+        while not self._stop.is_set():
+            ready, _, _ = select.select([master], [], [], 0.05)
+            if not ready:
+                continue
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                return
+            for delay, reply in session.on_bytes(data):
+                if delay > 0:
+                    time.sleep(delay)
+                try:
+                    os.write(master, reply)
+                except OSError:
+                    return
+
+
+class TcpLink:
+    """A TCP port serving one session per connection (a serial device server, RFC 2217 without the options)."""
+
+    def __init__(self, factory: SessionFactory, host: str = "127.0.0.1", port: int = 0) -> None:
+        self.factory = factory
+        self.host = host
+        self.port = port
+        self._server: socket.socket | None = None
+        self._threads: list[threading.Thread] = []
+        self._connections: list[socket.socket] = []
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+
+    @property
+    def url(self) -> str:
+        return f"socket://{self.host}:{self.port}"
+
+    def start(self) -> TcpLink:
+        server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        server.bind((self.host, self.port))
+        server.listen(4)
+        server.settimeout(0.1)
+        self.port = server.getsockname()[1]
+        self._server = server
+        self._stop.clear()
+        thread = threading.Thread(target=self._accept, name=f"tcp-link-{self.port}", daemon=True)
+        thread.start()
+        self._threads = [thread]
+        return self
+
+    def stop(self) -> None:
+        """Close the listening socket and every connection: the port vanishes."""
+        self._stop.set()
+        with self._lock:
+            for conn in self._connections:
+                with contextlib.suppress(OSError):
+                    conn.shutdown(socket.SHUT_RDWR)
+                conn.close()
+            self._connections.clear()
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        if self._server is not None:
+            self._server.close()
+            self._server = None
+
+    def __enter__(self) -> TcpLink:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _accept(self) -> None:
+        assert self._server is not None
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._server.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            with self._lock:
+                self._connections.append(conn)
+            thread = threading.Thread(target=self._serve, args=(conn,), daemon=True)
+            thread.start()
+            self._threads.append(thread)
+
+    def _serve(self, conn: socket.socket) -> None:
+        session = self.factory()
+        conn.settimeout(0.1)
+        with contextlib.suppress(OSError):
+            while not self._stop.is_set():
+                try:
+                    data = conn.recv(4096)
+                except TimeoutError:
+                    continue
+                if not data:
+                    break
+                for delay, reply in session.on_bytes(data):
+                    if delay > 0:
+                        time.sleep(delay)
+                    conn.sendall(reply)
+        with self._lock:
+            if conn in self._connections:
+                self._connections.remove(conn)
+        conn.close()
