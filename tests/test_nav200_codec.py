@@ -56,7 +56,9 @@ def test_the_documented_position_in_project_units() -> None:
     pos = parse_position(telegram)
     assert (pos.x, pos.y, pos.quality, pos.reflectors) == (-12.345, 6.789, 85, 4)
     assert pos.theta == pytest.approx(math.pi / 2)
-    assert position_reply(-12.345, 6.789, math.pi / 2, 85, 4).encode().hex() == "021150 50c7cfffff851a00000040550495".replace(" ", "")
+    assert position_reply(
+        -12.345, 6.789, math.pi / 2, 85, 4
+    ).encode().hex() == "021150 50c7cfffff851a00000040550495".replace(" ", "")
 
 
 def test_request_formats_build_the_documented_requests() -> None:
@@ -107,8 +109,12 @@ def test_error_telegram_fields_and_text() -> None:
 
 def test_kinds_in_describe() -> None:
     assert describe(pack("U", "R", 0, 255, 0, 0, table=REPLY_FORMATS))["end_of_list"] is True
-    assert describe(pack("S", "V", b"\x01\x05\x00", table=REPLY_FORMATS)) == {"mode": "S", "function": "V",
-                                                                            "kind": "version", "version": "010500"}
+    assert describe(pack("S", "V", b"\x01\x05\x00", table=REPLY_FORMATS)) == {
+        "mode": "S",
+        "function": "V",
+        "kind": "version",
+        "version": "010500",
+    }
     speed = describe(position_request((0.5, -0.25, 0.1), "map", OmegaScale.BINARY))
     assert speed["kind"] == "request" and speed["vx"] == 0.5 and speed["vy"] == -0.25
     assert speed["omega"] == pytest.approx(0.1, abs=1e-4)

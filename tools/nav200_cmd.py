@@ -11,6 +11,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import threading
@@ -18,8 +19,8 @@ import time
 from pathlib import Path
 
 from services.localisation.main import add_serial_arguments, driver_settings
-from services.localisation.nav200.codec import OmegaScale, TelegramError, decode, describe
-from services.localisation.nav200.driver import Nav200Driver, Nav200Error
+from services.localisation.nav200.codec import Nav200Error, OmegaScale, TelegramError, decode, describe
+from services.localisation.nav200.driver import Nav200Driver
 from sim.nav200.emulator import EmulatorConfig, Nav200Emulator, Nav200Session
 from sim.serial_link import PtyLink, TcpLink
 from tools.args import non_negative_float, parse_pose
@@ -37,8 +38,15 @@ def cmd_decode(args: argparse.Namespace) -> int:
             continue
         result = decode(raw)
         if result.telegram is None or result.skipped or result.consumed != len(raw):
-            reason = "bad BCC" if result.bad_bcc else ("incomplete or malformed telegram" if not result.skipped
-                                                       else f"{result.skipped} bytes before the telegram")
+            reason = (
+                "bad BCC"
+                if result.bad_bcc
+                else (
+                    "incomplete or malformed telegram"
+                    if not result.skipped
+                    else f"{result.skipped} bytes before the telegram"
+                )
+            )
             print(f"forkfleet nav200 decode: {text!r}: {reason}", file=sys.stderr)
             status = 1
             continue
@@ -64,8 +72,11 @@ def cmd_probe(args: argparse.Namespace) -> int:
                 result = driver.poll(deadline=time.monotonic() + 1.0)
                 if result.position is not None:
                     p = result.position
-                    print(json.dumps({"x": p.x, "y": p.y, "theta": p.theta, "quality": p.quality,
-                                      "reflectors": p.reflectors}))
+                    print(
+                        json.dumps(
+                            {"x": p.x, "y": p.y, "theta": p.theta, "quality": p.quality, "reflectors": p.reflectors}
+                        )
+                    )
                 else:
                     print(json.dumps({"no_pose": result.reason, "detail": result.detail}))
                 time.sleep(args.interval)
@@ -85,10 +96,16 @@ def _listen(text: str) -> tuple[str, int]:
 def cmd_emulate(args: argparse.Namespace) -> int:
     pose = args.pose
     config = EmulatorConfig(
-        noise_position=args.noise_position, noise_heading=args.noise_heading, latency=args.latency,
-        dropout=args.dropout, bad_bcc=args.bad_bcc, error_rate=args.error_rate,
-        low_quality_rate=args.low_quality_rate, omega_scale=OmegaScale(args.omega_scale),
-        error_mode_byte=args.error_mode_byte, seed=args.seed,
+        noise_position=args.noise_position,
+        noise_heading=args.noise_heading,
+        latency=args.latency,
+        dropout=args.dropout,
+        bad_bcc=args.bad_bcc,
+        error_rate=args.error_rate,
+        low_quality_rate=args.low_quality_rate,
+        omega_scale=OmegaScale(args.omega_scale),
+        error_mode_byte=args.error_mode_byte,
+        seed=args.seed,
     )
     emulator = Nav200Emulator(config, pose_source=lambda: pose)
     line_rate = args.line_rate or None
@@ -101,18 +118,17 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     with link:
         where = link.path if isinstance(link, PtyLink) else link.url
         print(f"NAV200 emulator on {where}", flush=True)
-        try:
+        with contextlib.suppress(KeyboardInterrupt):
             stop.wait(args.duration)
-        except KeyboardInterrupt:
-            pass
     c = emulator.counters
     print(f"requests {c.requests}, replies {c.replies}, dropped {c.dropped}, corrupted {c.corrupted}")
     return 0
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="forkfleet nav200", description=__doc__,
-                                               formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet nav200", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="action", required=True)
     dec = sub.add_parser("decode", help="decode telegrams given in hex")
     dec.add_argument("hex", nargs="+", help="one telegram per argument, hex bytes (spaces allowed)")

@@ -21,12 +21,19 @@ log = logging.getLogger(__name__)
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="forkfleet router", description=__doc__,
-                                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                        help=f"endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})")
-    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                        help="another router to connect to (repeatable)")
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet router", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})",
+    )
+    parser.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT", help="another router to connect to (repeatable)"
+    )
     parser.add_argument("--config", dest="zenoh_config", metavar="FILE", help="Zenoh JSON5 configuration file")
     return parser
 

@@ -55,14 +55,16 @@ class ServiceRuntime:
         self._health_thread.start()
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.stop_event.set()
         if self._health_thread is not None:
             self._health_thread.join(timeout=2.0)
         for entity in reversed(self._declared):
             try:
                 entity.undeclare()
-            except Exception as error:  # noqa: BLE001 - best effort on shutdown, reported
+            except Exception as error:
                 log.debug("undeclare failed: %s", error)
         self._declared.clear()
         if self._session is not None:
@@ -102,9 +104,7 @@ class ServiceRuntime:
         self._publisher(self.key(spec, vehicle)).put(message.to_json())
         self.health.sent()
 
-    def subscribe(
-        self, spec: KeySpec, callback: Callable[[Message, str], None], vehicle: str | None = None
-    ) -> None:
+    def subscribe(self, spec: KeySpec, callback: Callable[[Message, str], None], vehicle: str | None = None) -> None:
         """Subscribe to ``spec`` for one vehicle (``*`` for all); ``callback(message, key)`` gets valid messages."""
         model = spec.model
         if model is None:
@@ -120,7 +120,7 @@ class ServiceRuntime:
                 return
             try:
                 callback(message, str(sample.key_expr))
-            except Exception:  # noqa: BLE001 - a callback must never take the service down
+            except Exception:
                 self.health.reject("callback_error", str(sample.key_expr))
                 log.exception("%s: callback for %s failed", self.service, sample.key_expr)
 
@@ -140,5 +140,5 @@ class ServiceRuntime:
         while not self.stop_event.wait(self._health_period):
             try:
                 self.publish_health()
-            except Exception:  # noqa: BLE001 - health is best effort and must not kill the service
+            except Exception:
                 log.exception("%s: health publication failed", self.service)

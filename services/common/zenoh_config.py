@@ -58,10 +58,7 @@ def _override(text: str) -> tuple[str, str]:
     key, sep, value = text.partition(":")
     if not sep or not key:
         raise argparse.ArgumentTypeError(f"--cfg wants KEY:JSON5, got {text!r}")
-    try:
-        json.loads(value)
-    except ValueError:
-        pass  # JSON5 is looser than JSON; zenoh checks it when the session opens
+    # The value is JSON5, looser than JSON: zenoh checks it when the session opens.
     return key, value
 
 
@@ -70,14 +67,38 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, config_flags: tuple[str
     takes that name)."""
     group = parser.add_argument_group("zenoh")
     group.add_argument(*config_flags, dest="zenoh_config", metavar="FILE", help="Zenoh JSON5 configuration file")
-    group.add_argument("--mode", dest="zenoh_mode", choices=("client", "peer", "router"), default="client",
-                       help="Zenoh session mode (default client)")
-    group.add_argument("--connect", dest="zenoh_connect", action="append", default=[], metavar="ENDPOINT",
-                       help=f"endpoint to connect to (repeatable; default ${ENV_CONNECT} or {DEFAULT_ENDPOINT})")
-    group.add_argument("--listen", dest="zenoh_listen", action="append", default=[], metavar="ENDPOINT",
-                       help="endpoint to listen on (repeatable)")
-    group.add_argument("--cfg", dest="zenoh_cfg", action="append", default=[], type=_override,
-                       metavar="KEY:JSON5", help="Zenoh configuration override (repeatable)")
+    group.add_argument(
+        "--mode",
+        dest="zenoh_mode",
+        choices=("client", "peer", "router"),
+        default="client",
+        help="Zenoh session mode (default client)",
+    )
+    group.add_argument(
+        "--connect",
+        dest="zenoh_connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"endpoint to connect to (repeatable; default ${ENV_CONNECT} or {DEFAULT_ENDPOINT})",
+    )
+    group.add_argument(
+        "--listen",
+        dest="zenoh_listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on (repeatable)",
+    )
+    group.add_argument(
+        "--cfg",
+        dest="zenoh_cfg",
+        action="append",
+        default=[],
+        type=_override,
+        metavar="KEY:JSON5",
+        help="Zenoh configuration override (repeatable)",
+    )
     group.add_argument("--scouting", action="store_true", help="enable multicast scouting (off by default)")
     group.add_argument("--root", default=os.environ.get(ENV_ROOT, "fleet"), help="key root (default fleet)")
 

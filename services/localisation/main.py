@@ -27,12 +27,21 @@ def add_serial_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--parity", choices=("N", "E", "O"), default="E", help="parity (default E)")
     parser.add_argument("--min-quality", type=int, default=40, help="lowest quality accepted, %% (default 40)")
     parser.add_argument("--min-reflectors", type=int, default=3, help="fewest reflectors accepted (default 3)")
-    parser.add_argument("--sliding-mean", type=int, default=0, metavar="N",
-                        help="enter positioning with a sliding mean over N scans (PN); 0 = plain PA")
+    parser.add_argument(
+        "--sliding-mean",
+        type=int,
+        default=0,
+        metavar="N",
+        help="enter positioning with a sliding mean over N scans (PN); 0 = plain PA",
+    )
     parser.add_argument("--layer", type=int, help="reflector layer to use")
     parser.add_argument("--reply-timeout", type=float, default=0.05, help="per-attempt reply timeout, s")
-    parser.add_argument("--omega-scale", choices=[s.value for s in OmegaScale], default=OmegaScale.BINARY.value,
-                        help="angular-rate unit of PV/Pw (the protocol leaves it open)")
+    parser.add_argument(
+        "--omega-scale",
+        choices=[s.value for s in OmegaScale],
+        default=OmegaScale.BINARY.value,
+        help="angular-rate unit of PV/Pw (the protocol leaves it open)",
+    )
 
 
 def driver_settings(args: argparse.Namespace) -> tuple[SerialSettings, DriverConfig]:
@@ -43,15 +52,21 @@ def driver_settings(args: argparse.Namespace) -> tuple[SerialSettings, DriverCon
     if not 0.001 <= args.reply_timeout <= 5.0:
         raise ValueError("--reply-timeout must be within 0.001–5 s")
     serial = SerialSettings(args.port, baudrate=args.baud, parity=args.parity)
-    config = DriverConfig(reply_timeout=args.reply_timeout, min_quality=args.min_quality,
-                          min_reflectors=args.min_reflectors, sliding_mean=args.sliding_mean, layer=args.layer,
-                          omega_scale=OmegaScale(args.omega_scale))
+    config = DriverConfig(
+        reply_timeout=args.reply_timeout,
+        min_quality=args.min_quality,
+        min_reflectors=args.min_reflectors,
+        sliding_mean=args.sliding_mean,
+        layer=args.layer,
+        omega_scale=OmegaScale(args.omega_scale),
+    )
     return serial, config
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="forkfleet localisation", description=__doc__,
-                                               formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet localisation", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--vehicle", required=True, help="vehicle id")
     add_serial_arguments(parser)
     parser.add_argument("--rate", type=float, default=10.0, help="polls per second (default 10)")

@@ -73,8 +73,9 @@ class SpeedInput:
 
 
 class LocalisationService:
-    def __init__(self, config: LocalisationConfig, runtime: ServiceRuntime,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, config: LocalisationConfig, runtime: ServiceRuntime, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.config = config
         self.runtime = runtime
         self.clock = clock
@@ -122,8 +123,9 @@ class LocalisationService:
             self._consecutive_timeouts = 0
             p = result.position
             self.last_theta = p.theta
-            pose = Pose2D(stamp=now_ns(), x=p.x, y=p.y, theta=p.theta, quality=p.quality,
-                          reflectors=p.reflectors, source="nav200")
+            pose = Pose2D(
+                stamp=now_ns(), x=p.x, y=p.y, theta=p.theta, quality=p.quality, reflectors=p.reflectors, source="nav200"
+            )
             self.runtime.publish(POSE, pose)
             health.count("valid_poses")
             return result
@@ -131,8 +133,11 @@ class LocalisationService:
         if result.reason == "timeout":
             self._consecutive_timeouts += 1
             if self._consecutive_timeouts >= RESTART_AFTER_TIMEOUTS:
-                log.warning("%s: %d polls unanswered, re-running the start-up sequence", self.config.vehicle,
-                            self._consecutive_timeouts)
+                log.warning(
+                    "%s: %d polls unanswered, re-running the start-up sequence",
+                    self.config.vehicle,
+                    self._consecutive_timeouts,
+                )
                 self.started = False
                 self._consecutive_timeouts = 0
         elif result.reason == "error_reply" and "wrong command" in result.detail:

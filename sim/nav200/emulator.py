@@ -105,7 +105,7 @@ class Nav200Emulator:
     counters: EmulatorCounters = field(default_factory=EmulatorCounters)
 
     def __post_init__(self) -> None:
-        self.mode = self.config.power_up_mode
+        self.mode: str = self.config.power_up_mode
         self.rng = np.random.default_rng(self.config.seed)
         # Reflector memory in mm, layer 0 holding the world as surveyed.
         self.layers: dict[int, dict[int, tuple[int, int]]] = {layer: {} for layer in LAYERS}
@@ -265,16 +265,21 @@ class Nav200Emulator:
             return 0
         distance = np.hypot(world[:, 0] - x, world[:, 1] - y)
         in_range = (distance >= r_min) & (distance <= r_max)
-        known = np.min(np.hypot(world[:, None, 0] - stored[None, :, 0], world[:, None, 1] - stored[None, :, 1]),
-                       axis=1) < 0.1
+        known = (
+            np.min(np.hypot(world[:, None, 0] - stored[None, :, 0], world[:, None, 1] - stored[None, :, 1]), axis=1)
+            < 0.1
+        )
         count = int(np.sum(in_range & known))
         return min(count, self.nearest) if self.nearest else count
 
     def _scan(self, now: float) -> tuple[float, float, float]:
         if now - self.last_scan_time >= self.config.scan_period:
             x, y, theta = self.pose_source()
-            noise = self.rng.standard_normal(3) * [self.config.noise_position, self.config.noise_position,
-                                                   self.config.noise_heading]
+            noise = self.rng.standard_normal(3) * [
+                self.config.noise_position,
+                self.config.noise_position,
+                self.config.noise_heading,
+            ]
             self.scans.append((x + noise[0], y + noise[1], theta + noise[2]))
             self.last_scan_time = now
         xs, ys, ths = zip(*self.scans, strict=True)
@@ -304,8 +309,9 @@ class Nav200Emulator:
     _do_Pw = _do_PP
     _do_Pv = _do_PP
 
-    def _extrapolate(self, request: Telegram, values: tuple[int, ...], x: float, y: float, theta: float,
-                     now: float) -> tuple[float, float, float]:
+    def _extrapolate(
+        self, request: Telegram, values: tuple[int, ...], x: float, y: float, theta: float, now: float
+    ) -> tuple[float, float, float]:
         vx, vy = values[0] / 1000.0, values[1] / 1000.0
         omega = omega_from_wire(values[2], self.config.omega_scale) if len(values) == 3 else 0.0
         if request.function == "w":

@@ -12,7 +12,7 @@ import argparse
 import importlib
 from pathlib import Path
 
-BENCHMARKS = ("sim",)
+BENCHMARKS = ("sim", "nav200")
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:

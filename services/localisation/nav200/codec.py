@@ -254,7 +254,7 @@ class OmegaScale(StrEnum):
 
 
 def metres_to_mm(value: float) -> int:
-    return int(round(value * 1000.0))
+    return round(value * 1000.0)
 
 
 def mm_to_metres(value: int) -> float:
@@ -263,7 +263,7 @@ def mm_to_metres(value: int) -> float:
 
 def angle_to_counts(angle: float) -> int:
     """Radians → unsigned 16-bit binary angle."""
-    return int(round(angle / (2.0 * math.pi) * ANGLE_COUNTS)) % ANGLE_COUNTS
+    return round(angle / (2.0 * math.pi) * ANGLE_COUNTS) % ANGLE_COUNTS
 
 
 def counts_to_angle(counts: int) -> float:
@@ -273,7 +273,7 @@ def counts_to_angle(counts: int) -> float:
 
 
 def _i16(value: float) -> int:
-    return max(-32768, min(32767, int(round(value))))
+    return max(-32768, min(32767, round(value)))
 
 
 def speed_to_wire(speed: float) -> int:
@@ -338,8 +338,9 @@ class Reflector:
 
 
 def position_reply(x: float, y: float, theta: float, quality: int, reflectors: int) -> Telegram:
-    return pack("P", "P", metres_to_mm(x), metres_to_mm(y), angle_to_counts(theta), quality, reflectors,
-                table=REPLY_FORMATS)
+    return pack(
+        "P", "P", metres_to_mm(x), metres_to_mm(y), angle_to_counts(theta), quality, reflectors, table=REPLY_FORMATS
+    )
 
 
 def parse_position(telegram: Telegram) -> Position:
@@ -361,8 +362,9 @@ def parse_reflector(telegram: Telegram) -> Reflector:
     return Reflector(layer, number, mm_to_metres(x), mm_to_metres(y))
 
 
-def position_request(speed: tuple[float, float, float] | None = None, frame: str = "map",
-                     omega_scale: OmegaScale = OmegaScale.BINARY) -> Telegram:
+def position_request(
+    speed: tuple[float, float, float] | None = None, frame: str = "map", omega_scale: OmegaScale = OmegaScale.BINARY
+) -> Telegram:
     """``PP``, or ``PV`` (speed in the map frame) / ``Pw`` (vehicle frame) with (vx, vy, ω) fed to the sensor."""
     if speed is None:
         return pack("P", "P")
@@ -377,8 +379,14 @@ def describe(telegram: Telegram, omega_scale: OmegaScale = OmegaScale.BINARY) ->
     key = telegram.key
     if telegram.function == ERROR_FUNCTION and len(telegram.data) == ERROR_DATA_LENGTH:
         err = parse_error(telegram)
-        return out | {"kind": "error", "failed_function": err.failed_function, "error_class": err.error_class,
-                      "error_group": err.error_group, "error_code": err.error_code, "text": err.text}
+        return out | {
+            "kind": "error",
+            "failed_function": err.failed_function,
+            "error_class": err.error_class,
+            "error_group": err.error_group,
+            "error_code": err.error_code,
+            "text": err.text,
+        }
     reply_fmt = REPLY_FORMATS.get(key, "?")
     if key in REPLY_FORMATS and (reply_fmt is None or struct.calcsize(reply_fmt) == len(telegram.data)):
         return out | _describe_reply(telegram)
@@ -395,12 +403,18 @@ def _describe_reply(telegram: Telegram) -> dict[str, Any]:
         return {"kind": "ack"}
     if (mode, function) == ("P", "P"):
         pos = parse_position(telegram)
-        return {"kind": "position", "x": pos.x, "y": pos.y, "theta": pos.theta, "quality": pos.quality,
-                "reflectors": pos.reflectors, "has_fix": pos.has_fix}
-    if function == "R" and mode in "SMU" or (mode, function) in {("S", "C"), ("S", "I"), ("S", "D")}:
+        return {
+            "kind": "position",
+            "x": pos.x,
+            "y": pos.y,
+            "theta": pos.theta,
+            "quality": pos.quality,
+            "reflectors": pos.reflectors,
+            "has_fix": pos.has_fix,
+        }
+    if (function == "R" and mode in "SMU") or (mode, function) in {("S", "C"), ("S", "I"), ("S", "D")}:
         ref = parse_reflector(telegram)
-        out: dict[str, Any] = {"kind": "reflector", "layer": ref.layer, "number": ref.number, "x": ref.x,
-                               "y": ref.y}
+        out: dict[str, Any] = {"kind": "reflector", "layer": ref.layer, "number": ref.number, "x": ref.x, "y": ref.y}
         if mode == "U":
             out["end_of_list"] = ref.number == END_OF_LIST
         return out
@@ -422,8 +436,13 @@ def _describe_reply(telegram: Telegram) -> dict[str, Any]:
         return {"kind": kind, **fields}
     if (mode, function) == ("P", "M"):
         layer, x, y, theta = values
-        return {"kind": "seed", "layer": layer, "x": mm_to_metres(x), "y": mm_to_metres(y),
-                "theta": counts_to_angle(theta)}
+        return {
+            "kind": "seed",
+            "layer": layer,
+            "x": mm_to_metres(x),
+            "y": mm_to_metres(y),
+            "theta": counts_to_angle(theta),
+        }
     if (mode, function) == ("P", "O"):
         r_min, r_max = values
         return {"kind": "radii", "r_min": mm_to_metres(r_min), "r_max": mm_to_metres(r_max)}

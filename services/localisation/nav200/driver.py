@@ -7,6 +7,7 @@ simulator) and a pseudo-terminal path in tests.
 from __future__ import annotations
 
 import logging
+import termios
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -122,8 +123,13 @@ class Nav200Driver:
         s = self.serial_settings
         try:
             self.port = serial.serial_for_url(
-                s.url, baudrate=s.baudrate, parity=s.parity, bytesize=s.bytesize, stopbits=s.stopbits,
-                timeout=READ_SLICE, write_timeout=1.0,
+                s.url,
+                baudrate=s.baudrate,
+                parity=s.parity,
+                bytesize=s.bytesize,
+                stopbits=s.stopbits,
+                timeout=READ_SLICE,
+                write_timeout=1.0,
             )
         except (serial.SerialException, OSError, ValueError) as error:
             raise Nav200PortError(s.url, error) from error
@@ -131,17 +137,23 @@ class Nav200Driver:
 
     def close(self) -> None:
         if self.port is not None:
+            # pyserial's socket:// close() skips socket.close() when shutdown() fails on a dead peer.
+            sock = getattr(self.port, "_socket", None)
             try:
                 self.port.close()
-            except (serial.SerialException, OSError):
-                pass
+                if sock is not None:
+                    sock.close()
+            except (serial.SerialException, OSError, termios.error):
+                log.debug("closing %s failed", self.serial_settings.url)
             self.port = None
 
     def __enter__(self) -> Nav200Driver:
         self.open()
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
     @property
@@ -171,7 +183,9 @@ class Nav200Driver:
                 self.decoder.clear()
                 self.port.write(payload)
                 reply = self._read_reply(request, expect, now + self.config.reply_timeout, deadline)
-            except (serial.SerialException, OSError) as error:
+            except Nav200Error:
+                raise
+            except (serial.SerialException, OSError, termios.error) as error:
                 raise Nav200PortError(self.serial_settings.url, error) from error
             if reply is not None:
                 return reply
