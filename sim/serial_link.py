@@ -193,3 +193,122 @@ class TcpLink:
             if conn in self._connections:
                 self._connections.remove(conn)
         conn.close()
+
+
+class NullModem:
+    """Two pseudo-terminals joined like a null-modem cable, for a device that opens a port path itself.
+
+    ``device_path`` is for the emulated device (a pymodbus serial server), ``host_path`` (a stable symlink)
+    for the driver under test. The bridge can pace bytes at a baud rate, corrupt bytes, inject line noise and
+    make the host's port vanish and return.
+    """
+
+    def __init__(self, link: Path, line_rate: int | None = None, corrupt: float = 0.0, seed: int = 0) -> None:
+        import random
+
+        self.link = link
+        self.line_rate = line_rate
+        self.corrupt = corrupt
+        self._rng = random.Random(seed)
+        self._fds: list[int] = []
+        self._device: tuple[int, int] | None = None
+        self._host: tuple[int, int] | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._noise: list[bytes] = []
+        self._lock = threading.Lock()
+        self.forwarded = 0
+
+    @property
+    def device_path(self) -> str:
+        assert self._device is not None
+        return os.ttyname(self._device[1])
+
+    @property
+    def host_path(self) -> str:
+        return str(self.link)
+
+    def _pair(self) -> tuple[int, int]:
+        master, slave = os.openpty()
+        tty.setraw(master)
+        tty.setraw(slave)
+        self._fds += [master, slave]
+        return master, slave
+
+    def start(self) -> NullModem:
+        if self._device is None:
+            self._device = self._pair()
+        self._host = self._pair()
+        tmp = self.link.with_suffix(".tmp")
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        tmp.symlink_to(os.ttyname(self._host[1]))
+        tmp.replace(self.link)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="null-modem", daemon=True)
+        self._thread.start()
+        return self
+
+    def unplug(self) -> None:
+        """The host's port vanishes (its pty closes); the device side stays, as a PLC does."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self._host is not None:
+            for fd in self._host:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+                self._fds.remove(fd)
+            self._host = None
+        with contextlib.suppress(FileNotFoundError):
+            self.link.unlink()
+
+    def stop(self) -> None:
+        self.unplug()
+        for fd in self._fds:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._fds.clear()
+        self._device = None
+
+    def inject_noise(self, data: bytes) -> None:
+        """Line noise that reaches the host (the driver) before the next bytes from the device."""
+        with self._lock:
+            self._noise.append(data)
+
+    def __enter__(self) -> NullModem:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _forward(self, source: int, target: int, to_host: bool) -> bool:
+        try:
+            data = os.read(source, 4096)
+        except OSError:
+            return False
+        if self.line_rate:
+            time.sleep(len(data) * 11 / self.line_rate)
+        if self.corrupt and self._rng.random() < self.corrupt:
+            index = self._rng.randrange(len(data))
+            data = data[:index] + bytes([data[index] ^ 0x55]) + data[index + 1 :]
+        if to_host:
+            with self._lock:
+                noise, self._noise = b"".join(self._noise), []
+            data = noise + data
+        try:
+            os.write(target, data)
+        except OSError:
+            return False
+        self.forwarded += len(data)
+        return True
+
+    def _run(self) -> None:
+        assert self._device is not None and self._host is not None
+        device, host = self._device[0], self._host[0]
+        while not self._stop.is_set():
+            ready, _, _ = select.select([device, host], [], [], 0.05)
+            for fd in ready:
+                ok = self._forward(fd, host, True) if fd == device else self._forward(fd, device, False)
+                if not ok:
+                    return

@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("tools.bench", "run a benchmark and write bench-results/NAME.json"),
     "nav200": ("tools.nav200_cmd", "NAV200 tools: decode telegrams, probe a sensor, run the emulator"),
     "router": ("tools.router", "a Zenoh router in a Python session"),
+    "plc": ("tools.plc_cmd", "the PLC actuation service; 'plc emulate', 'plc probe'"),
     "localisation": ("services.localisation.main", "the localisation service (NAV200 → pose)"),
 }
 
@@ -52,6 +53,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"forkfleet: unknown command {name!r}; commands: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
     module = importlib.import_module(COMMANDS[name][0])
+    if getattr(module, "RAW_ARGV", False):
+        raw: int = module.main(rest)
+        return raw
     sub = module.build_parser(
         argparse.ArgumentParser(
             prog=f"forkfleet {name}",

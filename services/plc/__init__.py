@@ -1,0 +1,1 @@
+"""The PLC actuation process: the register map (``registers``), the Modbus RTU link (``link``), the service."""

@@ -1,0 +1,85 @@
+"""``forkfleet plc``: the actuation service for one vehicle.
+
+Examples::
+
+    forkfleet plc --vehicle forklift-1 --port /dev/ttyS1
+    forkfleet plc --vehicle forklift-1 --port socket://sim:5001 --rate 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from schemas.keys import check_vehicle
+from services.common.runtime import ServiceRuntime
+from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
+from services.plc.link import PlcLinkConfig
+from services.plc.registers import DEFAULT_MAP, RegisterMapError, load_map
+from services.plc.service import ActuationService, PlcServiceConfig
+
+
+def add_link_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--port",
+        required=True,
+        metavar="URL",
+        help="serial port or pyserial URL; socket://host:port for an RTU device server",
+    )
+    parser.add_argument("--baud", type=int, default=19200, help="baud rate (default 19200)")
+    parser.add_argument("--parity", choices=("N", "E", "O"), default="E", help="parity (default E)")
+    parser.add_argument("--timeout", type=float, default=0.04, help="per-transaction timeout, s (default 0.04)")
+    parser.add_argument("--retries", type=int, default=1, help="retries per transaction (default 1)")
+    parser.add_argument("--register-map", type=Path, help="JSON register map for a PLC with another layout")
+
+
+def link_config(args: argparse.Namespace) -> PlcLinkConfig:
+    if not 0.001 <= args.timeout <= 2.0:
+        raise ValueError("--timeout must be within 0.001–2 s")
+    if not 0 <= args.retries <= 5:
+        raise ValueError("--retries must be within 0–5")
+    register_map = load_map(args.register_map) if args.register_map else DEFAULT_MAP
+    return PlcLinkConfig(
+        args.port,
+        baudrate=args.baud,
+        parity=args.parity,
+        timeout=args.timeout,
+        retries=args.retries,
+        register_map=register_map,
+    )
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet plc", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--vehicle", required=True, help="vehicle id")
+    add_link_arguments(parser)
+    parser.add_argument("--rate", type=float, default=20.0, help="cycles per second (default 20)")
+    parser.add_argument("--command-timeout", type=float, default=0.3, help="oldest command obeyed, s")
+    parser.add_argument("--log-level", default="INFO")
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        vehicle = check_vehicle(args.vehicle)
+        link = link_config(args)
+        if args.timeout * (args.retries + 1) * 2 >= 1.0 / args.rate + 0.5:
+            raise ValueError("--timeout × tries must stay well within the cycle")
+        config = PlcServiceConfig(vehicle, link, rate=args.rate, command_timeout=args.command_timeout)
+    except (ValueError, RegisterMapError) as error:
+        print(f"forkfleet plc: {error}", file=sys.stderr)
+        return 2
+    with ServiceRuntime("plc", vehicle, settings_from_args(args)) as runtime:
+        runtime.install_signal_handlers()
+        ActuationService(config, runtime).run()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
