@@ -1,0 +1,245 @@
+"""PLC pure logic: the register map, the PLC model's cycle (fake clock), the command gate and enable sequencer."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from schemas import DriveCommand, EStop
+from services.plc.gate import CommandGate, EnableSequencer, EStopState
+from services.plc.registers import (
+    DEFAULT_MAP,
+    Bit,
+    Feedback,
+    Register,
+    RegisterMap,
+    RegisterMapError,
+    Setpoints,
+    load_map,
+)
+from sim.plc.model import PlcConfig, PlcModel
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_setpoints_round_trip_in_si_units() -> None:
+    setpoints = Setpoints(enable=True, estop=True, speed=-0.734, steer=1.2, heartbeat=65537)
+    block, limited = setpoints.encode(DEFAULT_MAP)
+    assert limited == [] and len(block) == 4
+    values = DEFAULT_MAP.decode("holding", block)
+    assert values["speed_setpoint"] == -0.734 and values["steer_setpoint"] == 1.2 and values["heartbeat"] == 1
+    assert DEFAULT_MAP.unpack_bits("control", int(values["control"])) == {
+        "enable": True,
+        "fault_reset": False,
+        "estop": True,
+    }
+
+
+def test_feedback_round_trip_with_an_i32_odometer() -> None:
+    for word_order in ("big", "little"):
+        rmap = RegisterMap(DEFAULT_MAP.registers, DEFAULT_MAP.bits, word_order=word_order)  # type: ignore[arg-type]
+        feedback = Feedback(
+            status={"ready": True, "watchdog_tripped": True},
+            speed=-1.25,
+            steer=-0.5,
+            heartbeat_echo=65535,
+            odometer=-2_000_000.001,
+        )
+        back = Feedback.decode(rmap, feedback.encode(rmap))
+        assert back.speed == -1.25 and back.steer == -0.5 and back.heartbeat_echo == 65535
+        assert back.odometer == pytest.approx(-2_000_000.001)
+        assert back.status["ready"] and back.status["watchdog_tripped"] and not back.status["enabled"]
+
+
+def test_setpoints_beyond_the_limits_are_clamped_and_reported() -> None:
+    block, limited = Setpoints(speed=3.0, steer=-2.0).encode(DEFAULT_MAP)
+    values = DEFAULT_MAP.decode("holding", block)
+    assert values["speed_setpoint"] == 1.5 and values["steer_setpoint"] == -1.48
+    assert sorted(limited) == ["speed_setpoint", "steer_setpoint"]
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_values_never_reach_a_register(bad: float) -> None:
+    with pytest.raises(ValueError, match="non-finite"):
+        Setpoints(speed=bad).encode(DEFAULT_MAP)
+
+
+def test_register_maps_are_validated() -> None:
+    regs = list(DEFAULT_MAP.registers)
+    with pytest.raises(RegisterMapError, match="overlaps"):
+        RegisterMap((*regs, Register("extra", "input", 5)), DEFAULT_MAP.bits)
+    with pytest.raises(RegisterMapError, match="no 'heartbeat'"):
+        RegisterMap(tuple(r for r in regs if r.name != "heartbeat"), DEFAULT_MAP.bits)
+    with pytest.raises(RegisterMapError, match="must be a holding register"):
+        RegisterMap(
+            tuple(Register("control", "input", 9) if r.name == "control" else r for r in regs), DEFAULT_MAP.bits
+        )
+    with pytest.raises(RegisterMapError, match="lacks bits"):
+        RegisterMap(DEFAULT_MAP.registers, tuple(b for b in DEFAULT_MAP.bits if b.name != "estop"))
+    with pytest.raises(RegisterMapError, match="device_id"):
+        RegisterMap(DEFAULT_MAP.registers, DEFAULT_MAP.bits, device_id=0)
+    with pytest.raises(RegisterMapError, match="outside 0–15"):
+        RegisterMap(DEFAULT_MAP.registers, (*DEFAULT_MAP.bits, Bit("x", "status", 16)))
+
+
+def test_a_map_from_a_file_for_another_plc(tmp_path: Path) -> None:
+    data = DEFAULT_MAP.to_dict()
+    for row in data["registers"]:
+        row["address"] += 100 if row["table"] == "holding" else 200
+    data["device_id"] = 7
+    path = tmp_path / "map.json"
+    path.write_text(json.dumps(data))
+    rmap = load_map(path)
+    assert rmap.device_id == 7 and rmap.span("holding") == (100, 4) and rmap.span("input") == (200, 6)
+    path.write_text("{}")
+    with pytest.raises(RegisterMapError, match=r"map\.json"):
+        load_map(path)
+
+
+def plc(clock: Clock) -> PlcModel:
+    return PlcModel(PlcConfig(), clock=clock)
+
+
+def write(model: PlcModel, clock: Clock, setpoints: Setpoints, cycles: int = 1) -> None:
+    """Write the holding block, then run ``cycles`` PLC cycles of 10 ms."""
+    block, _ = setpoints.encode(DEFAULT_MAP)
+    model.write_holding(0, block)
+    for _ in range(cycles):
+        clock.now += 0.01
+        model.step()
+
+
+def drive(model: PlcModel, clock: Clock, speed: float, seconds: float, heartbeat: int = 0) -> int:
+    """Write setpoints with a changing heartbeat every 50 ms (as the service does) for ``seconds``."""
+    for i in range(round(seconds / 0.05)):
+        heartbeat += 1
+        write(model, clock, Setpoints(enable=True, speed=speed, heartbeat=heartbeat), cycles=5)
+        del i
+    return heartbeat
+
+
+def test_enable_edge_moves_the_truck() -> None:
+    clock = Clock()
+    model = plc(clock)
+    write(model, clock, Setpoints(enable=False, heartbeat=1))
+    drive(model, clock, 1.0, 3.0, heartbeat=1)
+    assert model.enabled and model.applied[0] == pytest.approx(1.0, abs=0.01)
+    assert model.feedback().status["enabled"]
+
+
+def test_watchdog_trips_within_timeout_plus_one_cycle_and_stops_within_the_stopping_distance() -> None:
+    clock = Clock()
+    model = plc(clock)
+    write(model, clock, Setpoints(heartbeat=1))
+    heartbeat = drive(model, clock, 1.0, 3.0, heartbeat=1)
+    last_change = model.last_heartbeat_change
+    position = 0.0
+    trip_seen = None
+    while clock.now < last_change + 3.0:  # the PC stops writing: heartbeat frozen
+        clock.now += 0.01
+        model.step()
+        position += model.applied[0] * 0.01
+        if trip_seen is None and model.target_speed == 0.0:
+            trip_seen = clock.now
+    assert trip_seen is not None and trip_seen - last_change <= 0.3 + 0.01 + 1e-9
+    assert model.watchdog_tripped and not model.enabled and model.applied[0] == 0.0
+    assert position <= PlcConfig().motors.stopping_distance(1.0) + 1.0 * 0.31 + 0.01
+    # Latched: new heartbeats and enable do not move it; a reset alone does not either; reset + edge does.
+    write(model, clock, Setpoints(enable=True, speed=1.0, heartbeat=heartbeat + 1), cycles=20)
+    assert not model.enabled and model.feedback().status["watchdog_tripped"]
+    write(model, clock, Setpoints(enable=True, fault_reset=True, speed=1.0, heartbeat=heartbeat + 2), cycles=2)
+    assert not model.watchdog_tripped and not model.enabled
+    write(model, clock, Setpoints(enable=True, speed=1.0, heartbeat=heartbeat + 3), cycles=2)
+    assert not model.enabled, "enable was already high: no fresh edge"
+    write(model, clock, Setpoints(enable=False, heartbeat=heartbeat + 4), cycles=1)
+    write(model, clock, Setpoints(enable=True, speed=1.0, heartbeat=heartbeat + 5), cycles=1)
+    assert model.enabled
+
+
+def test_estop_bit_latches_until_released_and_reset() -> None:
+    clock = Clock()
+    model = plc(clock)
+    write(model, clock, Setpoints(heartbeat=1))
+    heartbeat = drive(model, clock, 0.5, 2.0, heartbeat=1)
+    write(model, clock, Setpoints(enable=True, estop=True, speed=0.5, heartbeat=heartbeat + 1), cycles=1)
+    assert model.estop_latched and not model.enabled and model.target_speed == 0.0
+    write(model, clock, Setpoints(enable=True, estop=True, fault_reset=True, heartbeat=heartbeat + 2), cycles=2)
+    assert model.estop_latched, "a reset with the e-stop bit still set does not clear it"
+    write(model, clock, Setpoints(heartbeat=heartbeat + 3), cycles=1)  # reset is an edge: drop it first
+    write(model, clock, Setpoints(fault_reset=True, heartbeat=heartbeat + 3), cycles=1)
+    write(model, clock, Setpoints(heartbeat=heartbeat + 4), cycles=1)
+    write(model, clock, Setpoints(enable=True, speed=0.5, heartbeat=heartbeat + 5), cycles=1)
+    assert not model.estop_latched and model.enabled
+
+
+def test_setpoints_outside_the_plcs_limits_are_clamped_and_flagged() -> None:
+    clock = Clock()
+    model = plc(clock)
+    raw = DEFAULT_MAP.encode("holding", {"control": 1, "speed_setpoint": 1.4, "steer_setpoint": 0.0, "heartbeat": 1})[0]
+    raw[1] = 5000  # 5 m/s written raw, beyond the map's 1.5 m/s
+    model.write_holding(0, raw)
+    write(model, clock, Setpoints(heartbeat=0))
+    model.write_holding(0, raw)
+    for _ in range(400):
+        clock.now += 0.01
+        raw[3] = (raw[3] + 1) % 65536
+        model.write_holding(0, raw)
+        model.step()
+    assert model.feedback().status["setpoint_limited"] and model.applied[0] == pytest.approx(1.5, abs=0.01)
+
+
+def command(seq: int, stamp: int, vehicle: str = "forklift-1", v: float = 0.5) -> DriveCommand:
+    return DriveCommand(stamp=stamp, vehicle=vehicle, seq=seq, v=v, delta=0.1, mode="global", pose_stamp=stamp)
+
+
+def test_command_gate() -> None:
+    gate = CommandGate("forklift-1", timeout_ns=300_000_000)
+    t = 10_000_000_000
+    assert gate.setpoints(t) == (0.0, 0.0, "no_command")
+    assert gate.accept(command(1, t), t + 1000) is None
+    assert gate.setpoints(t + 100_000_000) == (0.5, 0.1, "ok")
+    assert gate.accept(command(1, t), t) == "out_of_sequence"
+    assert gate.accept(command(0, t), t) == "out_of_sequence"
+    assert gate.accept(command(5, t, vehicle="forklift-2"), t) == "wrong_vehicle"
+    assert gate.accept(command(6, t - 400_000_000), t) == "stale"
+    assert gate.setpoints(t + 301_000_000) == (0.0, 0.1, "command_timeout")
+
+
+def test_estop_state_counts_sources() -> None:
+    state = EStopState()
+    state.update(EStop(stamp=1, vehicle="f", engaged=True, source="cli"))
+    state.update(EStop(stamp=2, vehicle="f", engaged=True, source="dispatcher"))
+    state.update(EStop(stamp=3, vehicle="f", engaged=False, source="cli"))
+    assert state.engaged and not state.release_pending
+    state.update(EStop(stamp=4, vehicle="f", engaged=False, source="dispatcher"))
+    assert not state.engaged and state.release_pending
+
+
+def test_enable_sequencer() -> None:
+    clean = {"watchdog_tripped": False, "estop": False}
+    tripped = {"watchdog_tripped": True, "estop": False}
+    seq = EnableSequencer()
+    assert seq.control(None, False, False) == (False, False)
+    assert seq.control(clean, False, False) == (False, False)
+    assert seq.control(clean, False, False) == (True, False)
+    # A trip: stay disabled until a reset is requested, then reset, settle, and a fresh enable edge.
+    assert seq.control(tripped, False, False) == (False, False)
+    assert [seq.control(tripped, False, False) for _ in range(3)] == [(False, False)] * 3
+    assert seq.control(tripped, False, True) == (False, True)
+    assert seq.control(clean, False, False) == (False, False)
+    assert seq.control(clean, False, False) == (False, False)
+    assert seq.control(clean, False, False) == (True, False)
+    assert seq.control(clean, True, False) == (False, False)  # e-stop overrides everything
+    restarted = EnableSequencer()  # a service restarted after a kill finds the PLC tripped
+    assert restarted.control(None, False, False) == (False, False)
+    assert restarted.control(tripped, False, False) == (False, False)
+    assert restarted.control(tripped, False, False) == (False, False)
