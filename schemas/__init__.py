@@ -2,6 +2,7 @@
 
 from schemas.codec import MessageRejected, decode, encode
 from schemas.common import FLEET_WIDE, Message, now_ns
+from schemas.fleet import DispatchReply, DispatchRequest, FleetStatus, GoalCancel, Mission, MissionStep, VehicleStatus
 from schemas.keys import DEFAULT_ROOT, KEY_TABLE, KeyMatch, KeySpec, match_key, model_for_key
 from schemas.messages import (
     ActuatorFeedback,
@@ -27,6 +28,13 @@ ALL_MODELS: tuple[type[Message], ...] = (
     ActuatorFeedback,
     EStop,
     Health,
+    GoalCancel,
+    Mission,
+    MissionStep,
+    DispatchRequest,
+    DispatchReply,
+    VehicleStatus,
+    FleetStatus,
 )
 
 __all__ = [
@@ -36,9 +44,13 @@ __all__ = [
     "KEY_TABLE",
     "ActuatorFeedback",
     "ControllerState",
+    "DispatchReply",
+    "DispatchRequest",
     "DriveCommand",
     "EStop",
+    "FleetStatus",
     "Goal",
+    "GoalCancel",
     "GoalReply",
     "GoalStatus",
     "Health",
@@ -46,8 +58,11 @@ __all__ = [
     "KeySpec",
     "Message",
     "MessageRejected",
+    "Mission",
+    "MissionStep",
     "Pose2D",
     "StatusBits",
+    "VehicleStatus",
     "decode",
     "encode",
     "match_key",

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from schemas.common import FLEET_WIDE, VEHICLE_ID_PATTERN, Message
+from schemas.fleet import DispatchRequest, FleetStatus, GoalCancel, Mission
 from schemas.messages import (
     ActuatorFeedback,
     ControllerState,
@@ -24,6 +25,8 @@ from schemas.messages import (
 
 DEFAULT_ROOT = "fleet"
 KeyKind = Literal["publication", "query", "liveliness"]
+Scope = Literal["vehicle", "both", "fleet"]
+"""Whose key: one vehicle's, a vehicle's or a fleet-wide service's (``_``), or fleet-wide only."""
 _SEGMENT = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 _VEHICLE = re.compile(VEHICLE_ID_PATTERN)
 
@@ -39,7 +42,7 @@ class KeySpec:
     suffix: str
     model: type[Message] | None
     kind: KeyKind
-    fleet_wide: bool = False
+    scope: Scope = "vehicle"
 
     def key(self, vehicle: str, service: str | None = None, root: str = DEFAULT_ROOT) -> str:
         """The concrete key for one vehicle (and service, for ``{service}`` templates)."""
@@ -64,10 +67,19 @@ GOAL_STATUS = KeySpec("goal_status", "goal/status", GoalStatus, "publication")
 FEEDBACK = KeySpec("feedback", "feedback", ActuatorFeedback, "publication")
 ESTOP = KeySpec("estop", "estop", EStop, "publication")
 TRUTH = KeySpec("truth", "truth", Pose2D, "publication")
-HEALTH = KeySpec("health", "health/{service}", Health, "publication", fleet_wide=True)
-ALIVE = KeySpec("alive", "alive/{service}", None, "liveliness", fleet_wide=True)
+HEALTH = KeySpec("health", "health/{service}", Health, "publication", scope="both")
+ALIVE = KeySpec("alive", "alive/{service}", None, "liveliness", scope="both")
+GOAL_CANCEL = KeySpec("goal_cancel", "goal/cancel", GoalCancel, "query")
+# Fleet-wide queryables of the dispatcher, under <root>/_/dispatcher/ (requests in, DispatchReply out).
+DISPATCH_GOAL = KeySpec("dispatch_goal", "dispatcher/goal", Goal, "query", scope="fleet")
+DISPATCH_MISSION = KeySpec("dispatch_mission", "dispatcher/mission", Mission, "query", scope="fleet")
+DISPATCH_REQUEST = KeySpec("dispatch_request", "dispatcher/request", DispatchRequest, "query", scope="fleet")
+DISPATCH_STATUS = KeySpec("dispatch_status", "dispatcher/status", FleetStatus, "query", scope="fleet")
 
-KEY_TABLE: tuple[KeySpec, ...] = (POSE, CMD, STATE, GOAL, GOAL_STATUS, FEEDBACK, ESTOP, TRUTH, HEALTH, ALIVE)
+KEY_TABLE: tuple[KeySpec, ...] = (
+    POSE, CMD, STATE, GOAL, GOAL_STATUS, FEEDBACK, ESTOP, TRUTH, HEALTH, ALIVE, GOAL_CANCEL,
+    DISPATCH_GOAL, DISPATCH_MISSION, DISPATCH_REQUEST, DISPATCH_STATUS,
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -101,7 +113,7 @@ def match_key(key: str, root: str = DEFAULT_ROOT) -> KeyMatch | None:
     if not is_fleet and not _VEHICLE.match(vehicle):
         return None
     for spec in KEY_TABLE:
-        if is_fleet and not spec.fleet_wide:
+        if spec.scope != "both" and is_fleet != (spec.scope == "fleet"):
             continue
         template = spec.suffix.split("/")
         if len(template) != len(rest):

@@ -10,6 +10,13 @@ from pydantic import ValidationError
 
 from schemas import (
     ALL_MODELS,
+    DispatchReply,
+    DispatchRequest,
+    FleetStatus,
+    GoalCancel,
+    Mission,
+    MissionStep,
+    VehicleStatus,
     KEY_TABLE,
     ActuatorFeedback,
     ControllerState,
@@ -220,6 +227,9 @@ def test_messages_are_immutable() -> None:
         ("fleet/forklift-1/truth", Pose2D, "forklift-1", None),
         ("fleet/forklift-1/health/plc", Health, "forklift-1", "plc"),
         ("fleet/_/health/recorder", Health, "_", "recorder"),
+        ("fleet/forklift-1/goal/cancel", GoalCancel, "forklift-1", None),
+        ("fleet/_/dispatcher/mission", Mission, "_", None),
+        ("fleet/_/dispatcher/status", FleetStatus, "_", None),
     ],
 )
 def test_key_table_resolves_every_key(key: str, model: type[Message], vehicle: str, service: str | None) -> None:

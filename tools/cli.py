@@ -27,6 +27,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "nav200": ("tools.nav200_cmd", "NAV200 tools: decode telegrams, probe a sensor, run the emulator"),
     "router": ("tools.router", "a Zenoh router in a Python session"),
     "plc": ("tools.plc_cmd", "the PLC actuation service; 'plc emulate', 'plc probe'"),
+    "up": ("tools.launcher", "the whole stack on this machine (router, simulator, trucks, dispatcher)"),
+    "goal": ("tools.ops.goal", "send a truck (or 'any') to a pose"),
+    "mission": ("tools.ops.mission_cmd", "run a mission (poses with dwell times) from a JSON file"),
+    "cancel": ("tools.ops.cancel_cmd", "cancel a truck's goal, queue and mission"),
+    "estop": ("tools.ops.estop_cmd", "engage or release the e-stop of a truck or of all"),
+    "status": ("tools.ops.status_cmd", "the fleet: services, poses, modes, goals, faults"),
+    "dispatcher": ("services.dispatcher.main", "the fleet dispatcher"),
+    "controller": ("services.controller.main", "the controller service (pose → drive command)"),
     "localisation": ("services.localisation.main", "the localisation service (NAV200 → pose)"),
 }
 

@@ -7,6 +7,7 @@ Callbacks never block and never raise: a payload that fails validation is droppe
 from __future__ import annotations
 
 import logging
+import queue
 import signal
 import threading
 from collections.abc import Callable
@@ -43,6 +44,7 @@ class ServiceRuntime:
         self._publishers: dict[str, Any] = {}
         self._health_thread: threading.Thread | None = None
         self._lock = threading.Lock()
+        self._workers: list[threading.Thread] = []
 
     # -- lifecycle -------------------------------------------------------------------------------------------
     def __enter__(self) -> ServiceRuntime:
@@ -61,6 +63,8 @@ class ServiceRuntime:
         self.stop_event.set()
         if self._health_thread is not None:
             self._health_thread.join(timeout=2.0)
+        for worker in self._workers:
+            worker.join(timeout=2.0)
         for entity in reversed(self._declared):
             try:
                 entity.undeclare()
@@ -125,6 +129,40 @@ class ServiceRuntime:
                 log.exception("%s: callback for %s failed", self.service, sample.key_expr)
 
         self._declared.append(self.session.declare_subscriber(expr, on_sample))
+
+    def serve_queries(self, key: str, handler: Callable[[bytes], bytes]) -> None:
+        """A queryable whose ``handler(payload) -> reply payload`` runs in a worker thread, so it may block
+        (forward a query, wait for a reply) without holding up Zenoh's own threads."""
+        pending: queue.Queue[Any] = queue.Queue(maxsize=256)
+
+        def on_query(query: Any) -> None:
+            try:
+                pending.put_nowait(query)
+            except queue.Full:
+                self.health.reject("queries_overflow", key)
+
+        def worker() -> None:
+            while not self.stop_event.is_set():
+                try:
+                    query = pending.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                self.health.received()
+                try:
+                    reply = handler(payload)
+                except Exception:
+                    log.exception("%s: handler for %s failed", self.service, key)
+                    self.health.reject("handler_error", key)
+                    continue
+                query.reply(query.key_expr, reply)
+                self.health.sent()
+                del query
+
+        self._declared.append(self.session.declare_queryable(key, on_query))
+        thread = threading.Thread(target=worker, name=f"{self.service}-query", daemon=True)
+        thread.start()
+        self._workers.append(thread)
 
     def declare(self, entity: Any) -> Any:
         """Keep ``entity`` (a queryable, a token…) to undeclare it on exit."""

@@ -24,10 +24,26 @@ logging.getLogger("pymodbus").setLevel(logging.ERROR)
 READ_HOLDING, READ_INPUT = 3, 4
 
 
+class EventLoopThread:
+    """One asyncio loop in a thread, shared by many Modbus servers (a simulator serving a fleet)."""
+
+    def __init__(self) -> None:
+        self.loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self.loop.run_forever, name="modbus-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self._thread.join(timeout=5.0)
+        self.loop.close()
+
+
 class PlcServer:
     """Serve ``model`` on ``socket://HOST:PORT`` (``listen=(host, port)``) or on a pty (``pty=PATH``).
 
-    ``on_cycle`` runs after every PLC cycle (the simulator hooks the plant there).
+    By default it owns its asyncio loop and a thread running the 10 ms cycle; a simulator serving many trucks
+    passes a shared ``loop`` and steps the models itself (``run_cycle=False``). ``on_cycle`` runs after every
+    cycle this server runs.
     """
 
     def __init__(
@@ -37,6 +53,8 @@ class PlcServer:
         pty: Path | None = None,
         line_rate: int | None = None,
         on_cycle: Callable[[PlcModel], None] | None = None,
+        loop: EventLoopThread | None = None,
+        run_cycle: bool = True,
     ) -> None:
         if (listen is None) == (pty is None):
             raise ValueError("give exactly one of listen=(host, port) or pty=PATH")
@@ -44,6 +62,8 @@ class PlcServer:
         self.listen = listen
         self.modem = NullModem(pty, line_rate=line_rate) if pty is not None else None
         self.on_cycle = on_cycle
+        self.shared_loop = loop
+        self.run_cycle = run_cycle
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server: Any = None
         self._thread: threading.Thread | None = None
@@ -116,11 +136,17 @@ class PlcServer:
             finally:
                 self._loop.close()
 
-        self._thread = threading.Thread(target=run, name="plc-modbus", daemon=True)
-        self._thread.start()
-        self._ready.wait(5.0)
-        self._cycle_thread = threading.Thread(target=self._cycle, name="plc-cycle", daemon=True)
-        self._cycle_thread.start()
+        if self.shared_loop is not None:
+            self._loop = self.shared_loop.loop
+            self._task = asyncio.run_coroutine_threadsafe(serve(), self._loop)
+        else:
+            self._thread = threading.Thread(target=run, name="plc-modbus", daemon=True)
+            self._thread.start()
+        if not self._ready.wait(5.0):
+            raise RuntimeError(f"the Modbus server on {port} did not start")
+        if self.run_cycle:
+            self._cycle_thread = threading.Thread(target=self._cycle, name="plc-cycle", daemon=True)
+            self._cycle_thread.start()
         return self
 
     def _cycle(self) -> None:

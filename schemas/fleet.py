@@ -1,0 +1,95 @@
+"""Messages between the operator CLI, the dispatcher and the controllers (beyond the per-vehicle topics)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from schemas.common import Angle, Message, Metres, Name, Stamp, Text, VehicleId
+from schemas.messages import GoalId, GoalState
+
+Target = Annotated[str, Field(pattern=r"^(any|[a-z0-9][a-z0-9_-]{0,62})$")]
+
+
+class GoalCancel(Message):
+    """Cancel a vehicle's goal (its current one when ``goal_id`` is None), sent to ``<v>/goal/cancel``."""
+
+    SCHEMA = "forkfleet.GoalCancel"
+
+    stamp: Stamp
+    goal_id: GoalId | None = None
+    reason: Text = "canceled by operator"
+
+
+class MissionStep(Message):
+    SCHEMA = "forkfleet.MissionStep"
+
+    x: Metres
+    y: Metres
+    theta: Angle
+    tolerance_position: float = Field(default=0.05, gt=0.0, le=10.0)
+    tolerance_heading: float = Field(default=0.02, gt=0.0, le=3.2)
+    dwell: float = Field(default=0.0, ge=0.0, le=3600.0, description="s to wait at the pose")
+
+
+class Mission(Message):
+    """An ordered list of poses with dwell times, for one vehicle or ``any``."""
+
+    SCHEMA = "forkfleet.Mission"
+
+    stamp: Stamp
+    mission_id: GoalId
+    vehicle: Target = "any"
+    steps: list[MissionStep] = Field(min_length=1, max_length=100)
+    reassign: bool = True
+    """Hand the rest of the mission to another truck if this one goes offline."""
+
+
+class DispatchRequest(Message):
+    """A CLI request to the dispatcher: cancel or e-stop (goals and missions travel as themselves)."""
+
+    SCHEMA = "forkfleet.DispatchRequest"
+
+    stamp: Stamp
+    action: Literal["cancel", "estop", "release"]
+    vehicle: Target
+    """A vehicle id, or ``any`` for every vehicle (e-stop and release only)."""
+    source: Name = "cli"
+    reason: Text = ""
+
+
+class DispatchReply(Message):
+    SCHEMA = "forkfleet.DispatchReply"
+
+    stamp: Stamp
+    accepted: bool
+    reason: Text = ""
+    vehicle: VehicleId | None = None
+    goal_id: GoalId | None = None
+    vehicles: list[VehicleId] = Field(default_factory=list, max_length=1000)
+
+
+class VehicleStatus(Message):
+    SCHEMA = "forkfleet.VehicleStatus"
+
+    vehicle: VehicleId
+    services: list[Name] = Field(default_factory=list, max_length=16)
+    pose: list[float] | None = Field(default=None, min_length=3, max_length=3)
+    pose_age: float | None = Field(default=None, ge=0.0)
+    mode: Text = ""
+    goal_id: GoalId | None = None
+    goal_state: GoalState | None = None
+    error_position: float | None = Field(default=None, ge=0.0)
+    error_heading: float | None = None
+    last_fault: Text = ""
+    queued: int = Field(default=0, ge=0)
+    mission_id: GoalId | None = None
+    idle: bool = True
+
+
+class FleetStatus(Message):
+    SCHEMA = "forkfleet.FleetStatus"
+
+    stamp: Stamp
+    vehicles: list[VehicleStatus] = Field(default_factory=list, max_length=1000)

@@ -1,0 +1,322 @@
+"""The goal lifecycle of one vehicle, as pure logic: validation, queue, accepted → active → succeeded | aborted |
+canceled, success by dwell inside tolerance, pose loss and e-stop. The service feeds it poses and requests and
+publishes what it returns.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+from schemas import Goal, GoalReply, GoalStatus, Pose2D
+from services.controller.law import MODE_GLOBAL, MODE_LOCAL, Goal2D, LawState, initial_state, update, wrap_angle
+from services.controller.params import GAIN_SETS, ControlParams, Gains, Options, gain_set
+
+ControllerKind = Literal["hybrid", "global"]
+MODE_NAME = {MODE_GLOBAL: "global", MODE_LOCAL: "local"}
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    vehicle: str
+    controller: ControllerKind = "hybrid"
+    gains: Gains = field(default_factory=lambda: gain_set("paper-experiment"))
+    options: Options = field(default_factory=Options)
+    workspace: tuple[float, float, float, float] = (-100.0, 100.0, -100.0, 100.0)
+    """x_min, x_max, y_min, y_max of reachable goals, m."""
+    min_tolerance_position: float = 0.01
+    """The NAV200 sees 8 mm: a goal asking for less cannot be confirmed."""
+    min_tolerance_heading: float = 0.003
+    pose_timeout: float = 0.3
+    abort_after: float = 2.0
+    """A goal is aborted when no valid pose has arrived for this long."""
+    success_dwell: float = 1.0
+    goal_timeout: float = 300.0
+    control_period: float = 0.1
+    controllers: tuple[str, ...] = ("hybrid", "global")
+    """Controllers a goal may ask for."""
+
+    @classmethod
+    def from_file(cls, path: Path, vehicle: str) -> ControllerConfig:
+        """A JSON config: ``{"controller", "gains": NAME | {...}, "options": {...}, "workspace": [...], ...}``."""
+        data: dict[str, Any] = json.loads(path.read_text())
+        return cls.from_dict(data, vehicle)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], vehicle: str) -> ControllerConfig:
+        data = dict(data)
+        known = set(cls.__dataclass_fields__) - {"vehicle"}
+        if unknown := set(data) - known:
+            raise ValueError(f"unknown controller settings: {sorted(unknown)}")
+        gains = data.pop("gains", "paper-experiment")
+        if isinstance(gains, str):
+            gains = gain_set(gains)
+        elif isinstance(gains, dict):
+            base = gain_set(gains.pop("set", "paper-experiment"))
+            gains = replace(base, **gains)
+        else:
+            raise ValueError(f"gains must be a set name ({', '.join(GAIN_SETS)}) or an object")
+        options = Options(**data.pop("options", {}))
+        if "workspace" in data:
+            data["workspace"] = tuple(float(v) for v in data["workspace"])
+            if len(data["workspace"]) != 4:
+                raise ValueError("workspace must be [x_min, x_max, y_min, y_max]")
+        if "controllers" in data:
+            data["controllers"] = tuple(data["controllers"])
+        config = cls(vehicle=vehicle, gains=gains, options=options, **data)
+        if config.controller not in config.controllers:
+            raise ValueError(f"controller {config.controller!r} is not among the allowed {config.controllers}")
+        return config
+
+
+def validate_goal(goal: Goal, config: ControllerConfig, busy_ids: set[str]) -> str | None:
+    """The reason a goal is refused, or ``None``."""
+    if goal.vehicle not in (config.vehicle, "any"):
+        return f"unknown vehicle {goal.vehicle!r}: this controller drives {config.vehicle!r}"
+    x_min, x_max, y_min, y_max = config.workspace
+    if not (x_min <= goal.x <= x_max and y_min <= goal.y <= y_max):
+        return f"goal ({goal.x:g}, {goal.y:g}) is outside the workspace x {x_min:g}…{x_max:g}, y {y_min:g}…{y_max:g}"
+    if goal.tolerance_position < config.min_tolerance_position:
+        return (
+            f"position tolerance {goal.tolerance_position:g} m is tighter than the sensor can see "
+            f"(at least {config.min_tolerance_position:g} m)"
+        )
+    if goal.tolerance_heading < config.min_tolerance_heading:
+        return (
+            f"heading tolerance {goal.tolerance_heading:g} rad is tighter than the sensor can see "
+            f"(at least {config.min_tolerance_heading:g} rad)"
+        )
+    if goal.controller is not None and goal.controller not in config.controllers:
+        return f"controller {goal.controller!r} is not available (allowed: {', '.join(config.controllers)})"
+    if goal.goal_id in busy_ids:
+        return f"goal id {goal.goal_id!r} is already in use"
+    return None
+
+
+@dataclass
+class ActiveGoal:
+    goal: Goal
+    accepted_at: int
+    started_at: int
+    params: ControlParams
+    law: LawState = field(default_factory=initial_state)
+    inside_since: int | None = None
+    succeeded: bool = False
+
+
+@dataclass(frozen=True)
+class Output:
+    """What one pose produces: the command and the signals behind it (SI units)."""
+
+    v: float
+    delta: float
+    mode: str
+    rho: float = 0.0
+    phi: float = 0.0
+    alpha: float = 0.0
+    theta_e: float = 0.0
+    V_g: float = 0.0
+    V_l: float = 0.0
+    goal_id: str | None = None
+    reason: str = ""
+
+
+@dataclass
+class GoalTracker:
+    config: ControllerConfig
+    queue: deque[tuple[Goal, int]] = field(default_factory=deque)
+    active: ActiveGoal | None = None
+    held_delta: float = 0.0
+    estop: bool = False
+    last_mode: str = "stopped"
+    last_pose: Pose2D | None = None
+
+    # -- requests ------------------------------------------------------------------------------------------------
+    def busy_ids(self) -> set[str]:
+        ids = {g.goal_id for g, _ in self.queue}
+        if self.active is not None and not self.active.succeeded:
+            ids.add(self.active.goal.goal_id)
+        return ids
+
+    def submit(self, goal: Goal, now: int) -> tuple[GoalReply, list[GoalStatus]]:
+        if self.estop:
+            return GoalReply(stamp=now, goal_id=goal.goal_id, accepted=False, reason="e-stop engaged"), []
+        reason = validate_goal(goal, self.config, self.busy_ids())
+        if reason is not None:
+            return GoalReply(stamp=now, goal_id=goal.goal_id, accepted=False, reason=reason), []
+        statuses = [self._status(goal, "accepted", now, accepted_at=now)]
+        if goal.queue == "replace":
+            statuses += self._cancel_all("replaced by goal " + goal.goal_id, now)
+        self.queue.append((goal, now))
+        if self.active is None or self.active.succeeded:
+            statuses += self._start_next(now)
+        return GoalReply(
+            stamp=now,
+            goal_id=goal.goal_id,
+            accepted=True,
+            reason="started" if self.active and self.active.goal is goal else "queued",
+        ), statuses
+
+    def cancel(self, goal_id: str | None, reason: str, now: int) -> tuple[GoalReply, list[GoalStatus]]:
+        if goal_id is None or (
+            self.active is not None and self.active.goal.goal_id == goal_id and not self.active.succeeded
+        ):
+            if self.active is None or self.active.succeeded:
+                return GoalReply(stamp=now, goal_id=goal_id or "none", accepted=False, reason="no active goal"), []
+            gid = self.active.goal.goal_id
+            statuses = [self._end("canceled", reason, now)]
+            statuses += self._start_next(now)
+            return GoalReply(stamp=now, goal_id=gid, accepted=True, reason=reason), statuses
+        for item in list(self.queue):
+            if item[0].goal_id == goal_id:
+                self.queue.remove(item)
+                status = self._status(item[0], "canceled", now, reason=reason, accepted_at=item[1], ended_at=now)
+                return GoalReply(stamp=now, goal_id=goal_id, accepted=True, reason=reason), [status]
+        return GoalReply(stamp=now, goal_id=goal_id, accepted=False, reason=f"no goal {goal_id!r}"), []
+
+    def set_estop(self, engaged: bool, source: str, now: int) -> list[GoalStatus]:
+        was, self.estop = self.estop, engaged
+        if engaged and not was:
+            return self._cancel_all(f"e-stop engaged by {source}", now, state="aborted")
+        return []
+
+    # -- poses -----------------------------------------------------------------------------------------------
+    def on_pose(self, pose: Pose2D, now: int) -> tuple[Output, list[GoalStatus]]:
+        self.last_pose = pose
+        if self.estop:
+            return self._hold("stopped", "e-stop engaged"), []
+        active = self.active
+        if active is None or active.succeeded:
+            return self._hold("settled" if active else "stopped", "idle"), []
+        goal = active.goal
+        if (now - active.started_at) / 1e9 > (goal.timeout or self.config.goal_timeout):
+            statuses = [self._end("aborted", f"timeout after {(now - active.started_at) / 1e9:.0f} s", now, pose)]
+            return self._hold("stopped", "goal timed out"), statuses + self._start_next(now)
+        active.law, cmd = update(
+            active.law,
+            pose.x,
+            pose.y,
+            pose.theta,
+            Goal2D(goal.x, goal.y, goal.theta),
+            active.params,
+            self.config.control_period,
+        )
+        nav = cmd.nav
+        mode = MODE_NAME.get(int(cmd.mode), "global")
+        reason = ""
+        if mode != self.last_mode and self.last_mode in MODE_NAME.values():
+            reason = f"{self.last_mode} → {mode}: " + ("entered Ω_l" if mode == "local" else "left Ω_l")
+        self.last_mode = mode
+        out = Output(
+            v=float(cmd.v),
+            delta=float(cmd.delta),
+            mode=mode,
+            rho=float(nav.rho),
+            phi=float(nav.phi),
+            alpha=float(nav.alpha),
+            theta_e=float(nav.theta_e),
+            V_g=float(cmd.V_g),
+            V_l=float(cmd.V_l),
+            goal_id=goal.goal_id,
+            reason=reason,
+        )
+        self.held_delta = out.delta
+        inside = out.rho <= goal.tolerance_position and abs(out.theta_e) <= goal.tolerance_heading
+        if not inside:
+            active.inside_since = None
+            return out, []
+        if active.inside_since is None:
+            active.inside_since = now
+        if (now - active.inside_since) / 1e9 < self.config.success_dwell:
+            return out, []
+        statuses = [self._end("succeeded", "within tolerance", now, pose, keep=True)]
+        statuses += self._start_next(now)
+        return self._hold("settled", "goal reached"), statuses
+
+    def on_pose_lost(self, silent_for: float, now: int) -> list[GoalStatus]:
+        """Called while no valid pose arrives; aborts the goal after ``abort_after``."""
+        if self.active is None or self.active.succeeded:
+            return []
+        silent_for = min(silent_for, (now - self.active.started_at) / 1e9)  # the grace starts with the goal
+        if silent_for < self.config.abort_after:
+            return []
+        statuses = [self._end("aborted", f"no valid pose for {silent_for:.1f} s", now)]
+        return statuses + self._start_next(now)
+
+    def zero(self, reason: str) -> Output:
+        return self._hold("stopped", reason)
+
+    # -- internals ---------------------------------------------------------------------------------------------
+    def _hold(self, mode: str, reason: str) -> Output:
+        self.last_mode = mode
+        gid = self.active.goal.goal_id if self.active is not None else None
+        return Output(v=0.0, delta=self.held_delta, mode=mode, goal_id=gid, reason=reason)
+
+    def _start_next(self, now: int) -> list[GoalStatus]:
+        if not self.queue:
+            return []
+        goal, accepted_at = self.queue.popleft()
+        params = ControlParams(
+            goal.controller or self.config.controller,  # type: ignore[arg-type]
+            self.config.gains,
+            self.config.options,
+        )
+        self.active = ActiveGoal(goal, accepted_at, now, params)
+        self.last_mode = "stopped"
+        return [self._status(goal, "active", now, accepted_at=accepted_at, started_at=now)]
+
+    def _cancel_all(
+        self, reason: str, now: int, state: Literal["canceled", "aborted"] = "canceled"
+    ) -> list[GoalStatus]:
+        statuses = []
+        if self.active is not None and not self.active.succeeded:
+            statuses.append(self._end(state, reason, now))
+        while self.queue:
+            goal, accepted_at = self.queue.popleft()
+            statuses.append(self._status(goal, state, now, reason=reason, accepted_at=accepted_at, ended_at=now))
+        return statuses
+
+    def _end(
+        self,
+        state: Literal["succeeded", "aborted", "canceled"],
+        reason: str,
+        now: int,
+        pose: Pose2D | None = None,
+        keep: bool = False,
+    ) -> GoalStatus:
+        active = self.active
+        assert active is not None
+        error_p = error_h = None
+        pose = pose or self.last_pose
+        if pose is not None:
+            error_p = math.hypot(pose.x - active.goal.x, pose.y - active.goal.y)
+            error_h = float(wrap_angle(pose.theta - active.goal.theta))
+        status = self._status(
+            active.goal,
+            state,
+            now,
+            reason=reason,
+            error_position=error_p,
+            error_heading=error_h,
+            accepted_at=active.accepted_at,
+            started_at=active.started_at,
+            ended_at=now,
+        )
+        if keep:
+            active.succeeded = True
+        else:
+            self.active = None
+        return status
+
+    def _status(
+        self,
+        goal: Goal,
+        state: Literal["accepted", "active", "succeeded", "aborted", "canceled"],
+        now: int,
+        **fields: Any,
+    ) -> GoalStatus:
+        return GoalStatus(stamp=now, vehicle=self.config.vehicle, goal_id=goal.goal_id, state=state, **fields)

@@ -1,0 +1,1 @@
+"""The dispatcher process: fleet state from liveliness and status (``fleet``), goals and missions (``service``)."""

@@ -1,0 +1,343 @@
+"""The dispatcher: knows the fleet from liveliness tokens and status topics, assigns goals (``any`` → the nearest
+idle truck), queues them per vehicle, runs missions, re-plans when a truck goes offline, holds e-stops (and
+republishes them at 1 Hz), and answers the CLI on ``<root>/_/dispatcher/*``."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from schemas import (
+    ActuatorFeedback,
+    ControllerState,
+    DispatchReply,
+    DispatchRequest,
+    EStop,
+    FleetStatus,
+    Goal,
+    GoalCancel,
+    GoalReply,
+    GoalStatus,
+    Message,
+    MessageRejected,
+    Mission,
+    Pose2D,
+    decode,
+    now_ns,
+)
+from schemas.keys import (
+    ALIVE,
+    DISPATCH_GOAL,
+    DISPATCH_MISSION,
+    DISPATCH_REQUEST,
+    DISPATCH_STATUS,
+    ESTOP,
+    FEEDBACK,
+    GOAL,
+    GOAL_CANCEL,
+    GOAL_STATUS,
+    POSE,
+    STATE,
+    match_key,
+)
+from services.common.runtime import ServiceRuntime
+from services.dispatcher.fleet import TERMINAL, FleetState, MissionRun, VehicleInfo
+
+log = logging.getLogger(__name__)
+TICK = 0.1
+ESTOP_REPEAT = 1.0
+FORWARD_TIMEOUT = 2.0
+
+
+def reply(accepted: bool, reason: str = "", **fields: Any) -> bytes:
+    return DispatchReply(stamp=now_ns(), accepted=accepted, reason=reason[:256], **fields).to_json()
+
+
+class DispatcherService:
+    def __init__(self, runtime: ServiceRuntime, clock: Callable[[], float] = time.monotonic) -> None:
+        self.runtime = runtime
+        self.clock = clock
+        self.fleet = FleetState()
+        self.estops: set[str] = set()
+        self.last_estop_sent = 0.0
+        self._lock = threading.RLock()
+
+    # -- wiring ------------------------------------------------------------------------------------------------
+    def run(self) -> None:
+        rt = self.runtime
+        rt.declare(rt.session.liveliness().declare_subscriber(ALIVE.pattern("*", rt.root), self.on_alive, history=True))
+        rt.subscribe(POSE, self.on_pose, vehicle="*")
+        rt.subscribe(GOAL_STATUS, self.on_goal_status, vehicle="*")
+        rt.subscribe(STATE, self.on_state, vehicle="*")
+        rt.subscribe(FEEDBACK, self.on_feedback, vehicle="*")
+        rt.serve_queries(rt.key(DISPATCH_GOAL, "_"), self.handle_goal)
+        rt.serve_queries(rt.key(DISPATCH_MISSION, "_"), self.handle_mission)
+        rt.serve_queries(rt.key(DISPATCH_REQUEST, "_"), self.handle_request)
+        rt.serve_queries(rt.key(DISPATCH_STATUS, "_"), self.handle_status)
+        while not rt.stop_event.wait(TICK):
+            self.tick()
+
+    # -- what the fleet tells us -----------------------------------------------------------------------------
+    def on_alive(self, sample: Any) -> None:
+        found = match_key(str(sample.key_expr), self.runtime.root)
+        if found is None or found.vehicle == "_" or found.service is None:
+            return
+        alive = str(sample.kind).endswith("PUT")
+        with self._lock:
+            went_offline = self.fleet.on_alive(found.vehicle, found.service, alive)
+        log.info("%s/%s %s", found.vehicle, found.service, "alive" if alive else "gone")
+        if went_offline:
+            self._offline(found.vehicle, found.service)
+
+    def _vehicle(self, key: str) -> VehicleInfo | None:
+        found = match_key(key, self.runtime.root)
+        return None if found is None or found.vehicle == "_" else self.fleet.get(found.vehicle)
+
+    def on_pose(self, message: Message, key: str) -> None:
+        assert isinstance(message, Pose2D)
+        with self._lock:
+            if (info := self._vehicle(key)) is not None:
+                info.pose, info.pose_time = (message.x, message.y, message.theta), self.clock()
+
+    def on_state(self, message: Message, key: str) -> None:
+        assert isinstance(message, ControllerState)
+        with self._lock:
+            if (info := self._vehicle(key)) is not None:
+                info.mode = message.mode
+                if info.goal_state in ("accepted", "active") and message.goal_id == info.goal_id:
+                    info.error_position, info.error_heading = message.rho, message.theta_e
+
+    def on_feedback(self, message: Message, key: str) -> None:
+        assert isinstance(message, ActuatorFeedback)
+        with self._lock:
+            if (info := self._vehicle(key)) is not None and message.faults:
+                info.last_fault = "plc: " + ", ".join(message.faults)
+
+    def on_goal_status(self, message: Message, key: str) -> None:
+        assert isinstance(message, GoalStatus)
+        with self._lock:
+            info = self.fleet.get(message.vehicle)
+            if info.goal_id not in (None, message.goal_id) and message.state in TERMINAL:
+                return  # an old goal ending after a newer one took over
+            info.goal_id, info.goal_state = message.goal_id, message.state
+            if message.error_position is not None:
+                info.error_position, info.error_heading = message.error_position, message.error_heading
+            if message.state in ("aborted", "canceled"):
+                info.last_fault = f"goal {message.goal_id} {message.state}: {message.reason}"
+            run = info.mission
+            if run is not None and message.goal_id == run.goal_id() and message.state in TERMINAL:
+                if message.state == "succeeded":
+                    run.dwell_until = self.clock() + run.mission.steps[run.step].dwell
+                else:
+                    log.warning("mission %s failed at step %d: %s", run.mission.mission_id, run.step, message.reason)
+                    info.mission = None
+
+    # -- requests --------------------------------------------------------------------------------------------
+    def handle_goal(self, payload: bytes) -> bytes:
+        try:
+            goal = decode(Goal, payload)
+        except MessageRejected as error:
+            self.runtime.health.reject(error.reason, error.detail)
+            return reply(False, f"malformed goal: {error.detail}")
+        with self._lock:
+            vehicle = self._choose(goal.vehicle, goal.x, goal.y)
+            if isinstance(vehicle, bytes):
+                return vehicle
+            info = self.fleet.get(vehicle)
+            if goal.queue == "enqueue" and not info.idle:
+                info.queue.append(goal.model_copy(update={"vehicle": vehicle}))
+                return reply(
+                    True, f"queued behind {len(info.queue) - 1} goal(s)", vehicle=vehicle, goal_id=goal.goal_id
+                )
+            if goal.queue == "replace":
+                info.queue.clear()
+                info.mission = None
+        return self._forward(goal.model_copy(update={"vehicle": vehicle}))
+
+    def _choose(self, target: str, x: float, y: float) -> str | bytes:
+        if target == "any":
+            vehicle = self.fleet.nearest_idle(x, y)
+            if vehicle is None:
+                online = [v for v, i in self.fleet.vehicles.items() if i.online]
+                return reply(False, "no idle truck" + (f" (online: {', '.join(online)})" if online else " online"))
+            return vehicle
+        info = self.fleet.vehicles.get(target)
+        if info is None or not info.services:
+            return reply(False, f"unknown vehicle {target!r}: no service of it is alive")
+        if not info.online:
+            missing = sorted(set(("localisation", "controller", "plc")) - info.services)
+            return reply(False, f"vehicle {target} is offline: {', '.join(missing)} not alive")
+        return target
+
+    def _forward(self, goal: Goal) -> bytes:
+        key = GOAL.key(goal.vehicle, root=self.runtime.root)
+        answer = self._query(key, goal.to_json(), GoalReply)
+        if answer is None:
+            return reply(
+                False,
+                f"controller of {goal.vehicle} did not answer within {FORWARD_TIMEOUT} s",
+                vehicle=goal.vehicle,
+                goal_id=goal.goal_id,
+            )
+        if answer.accepted:
+            with self._lock:
+                info = self.fleet.get(goal.vehicle)
+                info.goal_id, info.goal_state = goal.goal_id, "accepted"
+                info.error_position = info.error_heading = None
+        return reply(answer.accepted, answer.reason, vehicle=goal.vehicle, goal_id=goal.goal_id)
+
+    def _query(self, key: str, payload: bytes, model: type[GoalReply]) -> GoalReply | None:
+        for response in self.runtime.session.get(key, payload=payload, timeout=FORWARD_TIMEOUT):
+            if response.ok is None:
+                continue
+            try:
+                return decode(model, response.ok.payload.to_bytes())
+            except MessageRejected as error:
+                self.runtime.health.reject(error.reason, key)
+        return None
+
+    def handle_mission(self, payload: bytes) -> bytes:
+        try:
+            mission = decode(Mission, payload)
+        except MessageRejected as error:
+            return reply(False, f"malformed mission: {error.detail}")
+        first = mission.steps[0]
+        with self._lock:
+            vehicle = self._choose(mission.vehicle, first.x, first.y)
+            if isinstance(vehicle, bytes):
+                return vehicle
+            info = self.fleet.get(vehicle)
+            if not info.idle:
+                return reply(False, f"vehicle {vehicle} is busy ({info.goal_id} {info.goal_state})", vehicle=vehicle)
+            info.mission = MissionRun(mission)
+        answer = self._send_step(vehicle)
+        return reply(answer.accepted, answer.reason, vehicle=vehicle, goal_id=mission.mission_id)
+
+    def _send_step(self, vehicle: str) -> DispatchReply:
+        with self._lock:
+            info = self.fleet.get(vehicle)
+            run = info.mission
+            assert run is not None
+            step = run.mission.steps[run.step]
+            run.dwell_until = None
+            goal = Goal(
+                stamp=now_ns(),
+                goal_id=run.goal_id(),
+                vehicle=vehicle,
+                x=step.x,
+                y=step.y,
+                theta=step.theta,
+                tolerance_position=step.tolerance_position,
+                tolerance_heading=step.tolerance_heading,
+            )
+        answer = decode(DispatchReply, self._forward(goal))
+        if not answer.accepted:
+            with self._lock:
+                info.mission = None
+                info.last_fault = f"mission {run.mission.mission_id} step {run.step}: {answer.reason}"
+        return answer
+
+    def handle_request(self, payload: bytes) -> bytes:
+        try:
+            request = decode(DispatchRequest, payload)
+        except MessageRejected as error:
+            return reply(False, f"malformed request: {error.detail}")
+        with self._lock:
+            known = sorted(v for v, i in self.fleet.vehicles.items() if i.services)
+        targets = known if request.vehicle == "any" else [request.vehicle]
+        if request.vehicle != "any" and request.vehicle not in known:
+            return reply(False, f"unknown vehicle {request.vehicle!r}: no service of it is alive")
+        if request.action == "cancel":
+            with self._lock:
+                info = self.fleet.get(request.vehicle)
+                info.queue.clear()
+                info.mission = None
+            key = GOAL_CANCEL.key(request.vehicle, root=self.runtime.root)
+            cancel = GoalCancel(stamp=now_ns(), reason=request.reason or f"canceled by {request.source}")
+            answer = self._query(key, cancel.to_json(), GoalReply)
+            if answer is None:
+                return reply(False, f"controller of {request.vehicle} did not answer", vehicle=request.vehicle)
+            return reply(answer.accepted, answer.reason, vehicle=request.vehicle, goal_id=answer.goal_id)
+        engaged = request.action == "estop"
+        with self._lock:
+            for vehicle in targets:
+                (self.estops.add if engaged else self.estops.discard)(vehicle)
+                if engaged:
+                    info = self.fleet.get(vehicle)
+                    info.queue.clear()
+                    info.mission = None
+        for vehicle in targets:
+            self._publish_estop(vehicle, engaged, request.reason or f"{request.action} by {request.source}")
+        return reply(True, f"e-stop {'engaged' if engaged else 'released'}", vehicles=targets)
+
+    def handle_status(self, payload: bytes) -> bytes:
+        now = self.clock()
+        with self._lock:
+            vehicles = [info.status(now) for _, info in sorted(self.fleet.vehicles.items()) if info.services]
+        return FleetStatus(stamp=now_ns(), vehicles=vehicles).to_json()
+
+    # -- periodic work ---------------------------------------------------------------------------------------
+    def tick(self) -> None:
+        now = self.clock()
+        to_step, to_send = [], []
+        with self._lock:
+            for vehicle, info in self.fleet.vehicles.items():
+                run = info.mission
+                if run is not None and run.dwell_until is not None and now >= run.dwell_until:
+                    if run.step + 1 < len(run.mission.steps):
+                        run.step += 1
+                        to_step.append(vehicle)
+                    else:
+                        log.info("mission %s done on %s", run.mission.mission_id, vehicle)
+                        info.mission = None
+                if info.mission is None and info.queue and info.online and info.goal_state in (None, *TERMINAL):
+                    to_send.append(info.queue.popleft())
+            estops = sorted(self.estops)
+        for vehicle in to_step:
+            self._send_step(vehicle)
+        for goal in to_send:
+            self._forward(goal)
+        if estops and now - self.last_estop_sent >= ESTOP_REPEAT:
+            self.last_estop_sent = now
+            for vehicle in estops:
+                self._publish_estop(vehicle, True, "held by the dispatcher")
+
+    def _publish_estop(self, vehicle: str, engaged: bool, reason: str) -> None:
+        message = EStop(stamp=now_ns(), vehicle=vehicle, engaged=engaged, source="dispatcher", reason=reason[:256])
+        self.runtime.publish(ESTOP, message, vehicle=vehicle)
+
+    def _offline(self, vehicle: str, service: str) -> None:
+        """A truck lost an onboard service: its goal fails; a mission moves to the nearest idle truck."""
+        with self._lock:
+            info = self.fleet.get(vehicle)
+            goal_id, state = info.goal_id, info.goal_state
+            run, info.mission = info.mission, None
+            info.queue.clear()
+            info.last_fault = f"offline: {service} lost"
+        if goal_id is not None and state in ("accepted", "active"):
+            status = GoalStatus(
+                stamp=now_ns(),
+                vehicle=vehicle,
+                goal_id=goal_id,
+                state="aborted",
+                reason=f"vehicle offline: {service} lost",
+                ended_at=now_ns(),
+            )
+            self.runtime.publish(GOAL_STATUS, status, vehicle=vehicle)
+            with self._lock:
+                info.goal_state = "aborted"
+        if run is not None and run.mission.reassign:
+            step = run.mission.steps[run.step]
+            with self._lock:
+                other = self.fleet.nearest_idle(step.x, step.y, exclude={vehicle})
+                if other is not None:
+                    rest = run.mission.model_copy(update={"steps": run.mission.steps[run.step :], "vehicle": other})
+                    self.fleet.get(other).mission = MissionRun(rest)
+            if other is not None:
+                log.warning("mission %s handed from %s to %s", run.mission.mission_id, vehicle, other)
+                self._send_step(other)
+            else:
+                log.warning("mission %s failed: %s offline and no idle truck", run.mission.mission_id, vehicle)

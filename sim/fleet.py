@@ -1,0 +1,214 @@
+"""The online simulator: N trucks in real time, each with a NAV200 emulator and a PLC emulator on TCP ports
+(as serial device servers), the plant driven by the PLC's motors, ground truth published on ``truth``.
+
+One thread steps every truck every 10 ms (PLC cycle, motors, kinematics); one asyncio loop serves every PLC.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from services.common.timer import LoopTimer
+from services.controller.law import wrap_angle
+from sim.disturbances import InputDisturbance
+from sim.nav200.emulator import EmulatorConfig, Nav200Emulator, Nav200Session
+from sim.plant import kinematics_step
+from sim.plc.model import PlcConfig, PlcModel
+from sim.plc.server import EventLoopThread, PlcServer
+from sim.serial_link import TcpLink
+
+log = logging.getLogger(__name__)
+PLANT_STEP = 0.01
+DEFAULT_STARTS = ((-5.47, 2.19, -1.414), (0.0, 6.0, 0.0))
+
+
+def default_start(index: int) -> tuple[float, float, float]:
+    """Truck 1 at the paper's experiment start, truck 2 facing away from its demo goal, then a column."""
+    if index < len(DEFAULT_STARTS):
+        return DEFAULT_STARTS[index]
+    return (-8.0, -6.0 + 3.0 * (index - len(DEFAULT_STARTS)), 0.0)
+
+
+@dataclass
+class VehicleSpec:
+    vehicle: str
+    start: tuple[float, float, float]
+    nav200: EmulatorConfig = field(default_factory=EmulatorConfig)
+    disturbance: InputDisturbance = field(default_factory=InputDisturbance)
+    watchdog: float = 0.3
+    line_rate: int | None = 19200
+
+
+@dataclass
+class FleetScenario:
+    vehicles: list[VehicleSpec]
+    host: str = "127.0.0.1"
+    base_port: int = 4000
+    wheelbase: float = 1.2
+    seed: int = 0
+
+    @classmethod
+    def default(cls, names: list[str], host: str = "127.0.0.1", base_port: int = 4000) -> FleetScenario:
+        return cls(
+            [VehicleSpec(name, default_start(i), nav200=EmulatorConfig(seed=i)) for i, name in enumerate(names)],
+            host=host,
+            base_port=base_port,
+        )
+
+    @classmethod
+    def from_file(cls, path: Path) -> FleetScenario:
+        """``{"vehicles": [{"vehicle", "start": [x, y, θ], "nav200": {...}, "disturbance": {...}}], ...}``."""
+        data: dict[str, Any] = json.loads(path.read_text())
+        specs = []
+        for i, row in enumerate(data.pop("vehicles")):
+            start = tuple(float(v) for v in row.get("start", default_start(i)))
+            if len(start) != 3 or not all(math.isfinite(v) for v in start):
+                raise ValueError(f"vehicle {i}: start must be [x, y, theta]")
+            specs.append(
+                VehicleSpec(
+                    row["vehicle"],
+                    start,
+                    nav200=EmulatorConfig(**row.get("nav200", {"seed": i})),
+                    disturbance=InputDisturbance(**row.get("disturbance", {})),
+                    watchdog=float(row.get("watchdog", 0.3)),
+                    line_rate=row.get("line_rate", 19200),
+                )
+            )
+        return cls(specs, **data)
+
+
+class SimVehicle:
+    def __init__(
+        self,
+        spec: VehicleSpec,
+        nav_port: int,
+        plc_port: int,
+        host: str,
+        loop: EventLoopThread,
+        wheelbase: float,
+        rng: np.random.Generator,
+    ) -> None:
+        self.spec = spec
+        self.x, self.y, self.theta = spec.start
+        self.wheelbase = wheelbase
+        self.rng = rng
+        self.lock = threading.Lock()
+        self.plc = PlcModel(PlcConfig(watchdog_timeout=spec.watchdog))
+        self.nav200 = Nav200Emulator(spec.nav200, pose_source=self.pose)
+        self.nav_link = TcpLink(lambda: Nav200Session(self.nav200, line_rate=spec.line_rate), host, nav_port)
+        self.plc_server = PlcServer(self.plc, listen=(host, plc_port), loop=loop, run_cycle=False)
+        self.disturbance = (0.0, 0.0, 0.0)
+        self._steps = 0
+
+    def pose(self) -> tuple[float, float, float]:
+        with self.lock:
+            return self.x, self.y, self.theta
+
+    def start(self) -> None:
+        self.nav_link.start()
+        self.plc_server.start()
+
+    def stop(self) -> None:
+        self.nav_link.stop()
+        self.plc_server.stop()
+
+    def step(self) -> None:
+        """One 10 ms PLC cycle and plant step; disturbances are redrawn every 100 ms."""
+        self.plc.step()
+        if self._steps % 10 == 0:
+            self.disturbance = self._draw()
+        self._steps += 1
+        eps_v, eps_delta, slip = self.disturbance
+        v, delta = self.plc.applied
+        moving = v != 0.0
+        with self.lock:
+            self.x, self.y, self.theta = (
+                float(value)
+                for value in kinematics_step(
+                    self.x,
+                    self.y,
+                    self.theta,
+                    v * (1.0 - slip) + (eps_v if moving else 0.0),
+                    delta + eps_delta,
+                    PLANT_STEP,
+                    self.wheelbase,
+                )
+            )
+            self.theta = float(wrap_angle(self.theta))
+
+    def _draw(self) -> tuple[float, float, float]:
+        d = self.spec.disturbance
+        if d.kind == "uniform":
+            return (self.rng.uniform(-d.speed, d.speed), self.rng.uniform(-d.steer, d.steer), 0.0)
+        if d.kind == "constant":
+            return (d.speed, d.steer, 0.0)
+        if d.kind == "slip":
+            return (0.0, self.rng.uniform(-d.steer, d.steer), self.rng.uniform(0.0, d.slip))
+        return (0.0, 0.0, 0.0)
+
+    @property
+    def ports(self) -> dict[str, str]:
+        return {"nav200": self.nav_link.url, "plc": self.plc_server.url}
+
+
+class SimFleet:
+    def __init__(self, scenario: FleetScenario) -> None:
+        self.scenario = scenario
+        self.loop = EventLoopThread()
+        rng = np.random.default_rng(scenario.seed)
+        self.vehicles = [
+            SimVehicle(
+                spec,
+                scenario.base_port + 2 * i,
+                scenario.base_port + 2 * i + 1,
+                scenario.host,
+                self.loop,
+                scenario.wheelbase,
+                np.random.default_rng(rng.integers(2**32)),
+            )
+            for i, spec in enumerate(scenario.vehicles)
+        ]
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.overruns = 0
+
+    def start(self) -> SimFleet:
+        for vehicle in self.vehicles:
+            vehicle.start()
+        self._thread = threading.Thread(target=self._run, name="sim-plant", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        timer = LoopTimer(PLANT_STEP)
+        timer.start()
+        while not self._stop.is_set():
+            for vehicle in self.vehicles:
+                vehicle.step()
+            timer.wait()
+            self.overruns = timer.overruns
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for vehicle in self.vehicles:
+            vehicle.stop()
+        self.loop.stop()
+
+    def __enter__(self) -> SimFleet:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def ports(self) -> dict[str, dict[str, str]]:
+        return {v.spec.vehicle: v.ports for v in self.vehicles}

@@ -1,0 +1,299 @@
+"""``forkfleet up``: the whole fleet stack on this machine, each part its own process.
+
+Examples::
+
+    forkfleet up                                  # router, simulator, 2 trucks, dispatcher
+    forkfleet up --vehicles 3 --record recordings
+    forkfleet up --config site.json --logs /var/log/forkfleet
+
+Starts a Zenoh router, the simulator, per truck the localisation, controller and plc services, the dispatcher
+and (with ``--record``) the recorder; waits until every liveliness token is up and says so; restarts a process
+that dies, with backoff; stops everything on Ctrl-C or SIGTERM. Each process logs to its own file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import datetime as dt
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+from schemas.keys import ALIVE, check_vehicle
+
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+@dataclass
+class ProcessSpec:
+    name: str
+    args: list[str]
+    tokens: list[str] = field(default_factory=list)
+    """Liveliness keys this process declares when it is up."""
+
+
+@dataclass
+class FleetPlan:
+    vehicles: list[str]
+    router: str = "tcp/127.0.0.1:7447"
+    base_port: int = 4000
+    record: Path | None = None
+    scenario: Path | None = None
+    controller_config: Path | None = None
+    root: str = "fleet"
+
+    def processes(self) -> list[ProcessSpec]:
+        connect = ["--connect", self.router, "--root", self.root]
+        sim = ["sim", "serve", "--names", ",".join(self.vehicles), "--base-port", str(self.base_port), *connect]
+        if self.scenario:
+            sim += ["--scenario", str(self.scenario)]
+        specs = [
+            ProcessSpec("router", ["router", "--listen", self.router]),
+            ProcessSpec("sim", sim, [ALIVE.key("_", "sim", self.root)]),
+        ]
+        for i, vehicle in enumerate(self.vehicles):
+            nav, plc = self.base_port + 2 * i, self.base_port + 2 * i + 1
+            controller = ["controller", "--vehicle", vehicle, *connect]
+            if self.controller_config:
+                controller += ["--config", str(self.controller_config)]
+            specs += [
+                ProcessSpec(
+                    f"localisation-{vehicle}",
+                    [
+                        "localisation",
+                        "--vehicle",
+                        vehicle,
+                        "--port",
+                        f"socket://127.0.0.1:{nav}",
+                        "--speed-input",
+                        *connect,
+                    ],
+                    [ALIVE.key(vehicle, "localisation", self.root)],
+                ),
+                ProcessSpec(f"controller-{vehicle}", controller, [ALIVE.key(vehicle, "controller", self.root)]),
+                ProcessSpec(
+                    f"plc-{vehicle}",
+                    ["plc", "--vehicle", vehicle, "--port", f"socket://127.0.0.1:{plc}", *connect],
+                    [ALIVE.key(vehicle, "plc", self.root)],
+                ),
+            ]
+        specs.append(ProcessSpec("dispatcher", ["dispatcher", *connect], [ALIVE.key("_", "dispatcher", self.root)]))
+        if self.record is not None:
+            specs.append(
+                ProcessSpec(
+                    "recorder", ["record", "--out", str(self.record), *connect], [ALIVE.key("_", "recorder", self.root)]
+                )
+            )
+        return specs
+
+
+class Supervised:
+    def __init__(self, spec: ProcessSpec, logs: Path) -> None:
+        self.spec = spec
+        self.log_path = logs / f"{spec.name}.log"
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.restarts = 0
+        self.backoff = 1.0
+        self.next_start = 0.0
+        self._log: IO[bytes] | None = None
+
+    def start(self) -> None:
+        self._log = self.log_path.open("ab")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "tools.cli", *self.spec.args],
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            preexec_fn=_die_with_parent,  # noqa: PLW1509 - only prctl, async-signal-safe
+        )
+
+    def stop(self, sig: int = signal.SIGTERM) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, sig)
+
+    def close(self) -> None:
+        if self._log is not None:
+            self._log.close()
+
+
+class Supervisor:
+    def __init__(self, plan: FleetPlan, logs: Path, out: IO[str] = sys.stdout) -> None:
+        self.plan = plan
+        self.logs = logs
+        self.out = out
+        self.children = [Supervised(spec, logs) for spec in plan.processes()]
+        self.stop_event = threading.Event()
+
+    def say(self, text: str) -> None:
+        print(f"[forkfleet up] {text}", file=self.out, flush=True)
+
+    def start(self) -> None:
+        self.logs.mkdir(parents=True, exist_ok=True)
+        for child in self.children:
+            child.start()
+        self.say(f"started {len(self.children)} processes; logs in {self.logs}")
+
+    def watch_once(self) -> None:
+        now = time.monotonic()
+        for child in self.children:
+            if child.proc is None or child.proc.poll() is None:
+                continue
+            if child.next_start == 0.0:
+                code = child.proc.returncode
+                child.next_start = now + child.backoff
+                self.say(
+                    f"{child.spec.name} exited with {code}; restarting in {child.backoff:.0f} s (see {child.log_path})"
+                )
+            elif now >= child.next_start:
+                child.restarts += 1
+                child.backoff = min(30.0, child.backoff * 2)
+                child.next_start = 0.0
+                child.close()
+                child.start()
+                self.say(f"{child.spec.name} restarted (restart {child.restarts})")
+
+    def wait_up(self, timeout: float) -> float:
+        """Seconds until every expected liveliness token is up (``RuntimeError`` after ``timeout``)."""
+        import zenoh
+
+        started = time.monotonic()
+        expected = {token for child in self.children for token in child.spec.tokens}
+        config = zenoh.Config()
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("connect/endpoints", json.dumps([self.plan.router]))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        session: Any = None
+        missing = set(expected)
+        try:
+            while time.monotonic() - started < timeout and not self.stop_event.is_set():
+                self.watch_once()
+                if session is None:
+                    try:
+                        session = zenoh.open(config)
+                    except zenoh.ZError:
+                        time.sleep(0.1)
+                        continue
+                alive = {
+                    str(r.ok.key_expr)
+                    for r in session.liveliness().get(f"{self.plan.root}/*/alive/*", timeout=1.0)
+                    if r.ok
+                }
+                missing = expected - alive
+                if not missing:
+                    return time.monotonic() - started
+                time.sleep(0.1)
+        finally:
+            if session is not None:
+                session.close()
+        raise RuntimeError(f"not up after {timeout:g} s: {', '.join(sorted(missing))}")
+
+    def stop(self) -> None:
+        for child in reversed(self.children):
+            child.stop()
+        end = time.monotonic() + 10.0
+        for child in self.children:
+            if child.proc is not None:
+                try:
+                    child.proc.wait(max(0.1, end - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    child.stop(signal.SIGKILL)
+                    child.proc.wait(5)
+            child.close()
+        self.say("stopped")
+
+
+def load_plan(args: argparse.Namespace) -> FleetPlan:
+    data: dict[str, Any] = json.loads(args.config.read_text()) if args.config else {}
+    vehicles = data.get("vehicles", args.vehicles)
+    names = [f"forklift-{i + 1}" for i in range(vehicles)] if isinstance(vehicles, int) else list(vehicles)
+    if not names or len(set(names)) != len(names):
+        raise ValueError("vehicles must be a count ≥ 1 or a list of unique ids")
+    for name in names:
+        check_vehicle(name)
+    plan = FleetPlan(
+        names,
+        router=data.get("router", args.router),
+        base_port=int(data.get("base_port", 4000)),
+        record=args.record or (Path(data["record"]) if "record" in data else None),
+        scenario=Path(data["scenario"]) if "scenario" in data else None,
+        root=data.get("root", "fleet"),
+    )
+    if "controller" in data:
+        from services.controller.goals import ControllerConfig
+
+        ControllerConfig.from_dict(data["controller"], names[0])  # validate before starting anything
+        path = args.logs / "controller.json"
+        args.logs.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data["controller"]))
+        plan.controller_config = path
+    return plan
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet up", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--vehicles", type=int, default=2, help="number of simulated trucks (default 2)")
+    parser.add_argument("--record", type=Path, metavar="DIR", help="record every topic to MCAP files in DIR")
+    parser.add_argument("--config", type=Path, help="JSON: vehicles, router, base_port, controller, scenario")
+    parser.add_argument("--router", default="tcp/127.0.0.1:7447", help="router endpoint (default tcp/127.0.0.1:7447)")
+    parser.add_argument("--logs", type=Path, help="folder for the process logs (default forkfleet-logs/<time>)")
+    parser.add_argument("--up-timeout", type=float, default=60.0, help="seconds to wait for every token")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.logs is None:
+        args.logs = Path("forkfleet-logs") / dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    if not 1 <= args.vehicles <= 100:
+        print("forkfleet up: --vehicles must be within 1–100", file=sys.stderr)
+        return 2
+    try:
+        plan = load_plan(args)
+    except (OSError, ValueError, TypeError, KeyError) as error:
+        print(f"forkfleet up: {error}", file=sys.stderr)
+        return 2
+    supervisor = Supervisor(plan, args.logs)
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        supervisor.stop_event.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    supervisor.start()
+    code = 0
+    try:
+        seconds = supervisor.wait_up(args.up_timeout)
+        tokens = sum(len(c.spec.tokens) for c in supervisor.children)
+        supervisor.say(
+            f"fleet up in {seconds:.1f} s: {len(plan.vehicles)} trucks ({', '.join(plan.vehicles)}), "
+            f"{tokens} services alive, router {plan.router}"
+        )
+        while not supervisor.stop_event.wait(0.5):
+            supervisor.watch_once()
+    except RuntimeError as error:
+        supervisor.say(str(error))
+        code = 1
+    finally:
+        supervisor.stop()
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))

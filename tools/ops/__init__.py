@@ -1,0 +1,1 @@
+"""Operator commands: ``forkfleet goal | mission | cancel | estop | status``, talking to the dispatcher."""

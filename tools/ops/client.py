@@ -1,0 +1,76 @@
+"""The operator side of the bus: a short-lived Zenoh session, dispatcher queries with clear errors."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from types import TracebackType
+from typing import Any, TypeVar
+
+from schemas import Message, MessageRejected, decode
+from schemas.keys import KeySpec
+from services.common.zenoh_config import ZenohSettings, add_zenoh_arguments, settings_from_args
+
+M = TypeVar("M", bound=Message)
+
+
+class OperatorError(RuntimeError):
+    """Something the operator must be told, with exit code ``code``."""
+
+    def __init__(self, message: str, code: int = 1) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the dispatcher (default 3)")
+    add_zenoh_arguments(parser, ("--config", "--zenoh-config"))
+
+
+class Bus:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.settings: ZenohSettings = settings_from_args(args)
+        self.timeout: float = args.timeout
+        self.root = self.settings.root
+        self.session: Any = None
+
+    def __enter__(self) -> Bus:
+        import zenoh
+
+        zenoh.init_log_from_env_or("error")
+        try:
+            self.session = zenoh.open(self.settings.build())
+        except zenoh.ZError as error:
+            raise OperatorError(
+                f"cannot reach the Zenoh router at {', '.join(self.settings.endpoints())}: {error}", code=3
+            ) from error
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if self.session is not None:
+            self.session.close()
+
+    def query(self, spec: KeySpec, message: Message | None, model: type[M], vehicle: str = "_") -> M:
+        """Ask the dispatcher (or a controller); the first valid reply, or ``OperatorError`` if none comes."""
+        key = spec.key(vehicle, root=self.root)
+        payload = message.to_json() if message is not None else None
+        for response in self.session.get(key, payload=payload, timeout=self.timeout):
+            if response.ok is None:
+                continue
+            try:
+                return decode(model, response.ok.payload.to_bytes())
+            except MessageRejected as error:
+                raise OperatorError(f"bad reply on {key}: {error}") from error
+        endpoints = ", ".join(self.settings.endpoints())
+        raise OperatorError(
+            f"no answer on {key} within {self.timeout:g} s: is `forkfleet dispatcher` running and "
+            f"the router at {endpoints} reachable?",
+            code=3,
+        )
+
+
+def fail(command: str, error: OperatorError) -> int:
+    print(f"forkfleet {command}: {error}", file=sys.stderr)
+    return error.code

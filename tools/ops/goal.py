@@ -1,0 +1,201 @@
+"""``forkfleet goal``: send a truck (or the nearest idle one) to a pose.
+
+Examples::
+
+    forkfleet goal forklift-1 --pose=0,0,0 --wait
+    forkfleet goal any --pose=12.5,-3,90deg --tolerance=0.02,1deg --json
+    forkfleet goal forklift-2 --pose=4,2,180deg --queue enqueue
+
+Exit codes: 0 accepted (or, with --wait, succeeded); 1 rejected, aborted or canceled; 2 bad arguments;
+3 no router or dispatcher; 4 timed out waiting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import threading
+import time
+import uuid
+from typing import Any
+
+from schemas import ControllerState, DispatchReply, Goal, GoalStatus, MessageRejected, decode, now_ns
+from schemas.keys import DISPATCH_GOAL, GOAL_STATUS, STATE
+from tools.args import parse_angle, parse_float, parse_pose
+from tools.ops.client import Bus, OperatorError, add_arguments, fail
+
+
+def parse_tolerance(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"tolerance {text!r} must be M,RAD (example: 0.02,1deg)")
+    position, heading = parse_float(parts[0]), parse_angle(parts[1])
+    if position <= 0 or heading <= 0:
+        raise argparse.ArgumentTypeError("tolerances must be > 0")
+    return position, heading
+
+
+def target(text: str) -> str:
+    from schemas.keys import check_vehicle
+
+    if text == "any":
+        return text
+    try:
+        return check_vehicle(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet goal", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("vehicle", type=target, help="vehicle id, or 'any' for the nearest idle truck")
+    parser.add_argument("--pose", type=parse_pose, required=True, metavar="X,Y,THETA", help="goal pose (m, m, rad|deg)")
+    parser.add_argument(
+        "--tolerance",
+        type=parse_tolerance,
+        default=(0.05, 0.02),
+        metavar="M,RAD",
+        help="position and heading tolerance (default 0.05,0.02)",
+    )
+    parser.add_argument("--queue", choices=("replace", "enqueue"), default="replace")
+    parser.add_argument("--controller", choices=("hybrid", "global"), help="controller for this goal")
+    parser.add_argument("--id", dest="goal_id", help="goal id (default: generated)")
+    parser.add_argument("--goal-timeout", type=float, help="abort the goal after S seconds")
+    parser.add_argument("--wait", action="store_true", help="follow the goal to its end, with a progress line")
+    parser.add_argument("--wait-timeout", type=float, default=600.0, help="give up waiting after S seconds")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    add_arguments(parser)
+    return parser
+
+
+class Follower:
+    """Follows one goal's status and the controller's state."""
+
+    def __init__(self) -> None:
+        self.final: GoalStatus | None = None
+        self.state: ControllerState | None = None
+        self.done = threading.Event()
+        self.goal_id = ""
+
+    def on_status(self, sample: Any) -> None:
+        try:
+            status = decode(GoalStatus, sample.payload.to_bytes())
+        except MessageRejected:
+            return
+        if status.goal_id == self.goal_id and status.state in ("succeeded", "aborted", "canceled"):
+            self.final = status
+            self.done.set()
+
+    def on_state(self, sample: Any) -> None:
+        try:
+            state = decode(ControllerState, sample.payload.to_bytes())
+        except MessageRejected:
+            return
+        if state.goal_id == self.goal_id:
+            self.state = state
+
+
+def run(args: argparse.Namespace) -> int:
+    x, y, theta = args.pose
+    goal = Goal(
+        stamp=now_ns(),
+        goal_id=args.goal_id or f"g-{uuid.uuid4().hex[:8]}",
+        vehicle=args.vehicle,
+        x=x,
+        y=y,
+        theta=theta,
+        tolerance_position=args.tolerance[0],
+        tolerance_heading=args.tolerance[1],
+        queue=args.queue,
+        controller=args.controller,
+        timeout=args.goal_timeout,
+    )
+    follower = Follower()
+    follower.goal_id = goal.goal_id
+    try:
+        with Bus(args) as bus:
+            subs = []
+            if args.wait and args.vehicle != "any":
+                subs = _follow(bus, follower, args.vehicle)
+            answer = bus.query(DISPATCH_GOAL, goal, DispatchReply)
+            if not answer.accepted:
+                _print(
+                    args,
+                    {"goal_id": goal.goal_id, "accepted": False, "reason": answer.reason},
+                    f"goal {goal.goal_id} rejected: {answer.reason}",
+                )
+                return 1
+            vehicle = answer.vehicle or args.vehicle
+            if not args.wait:
+                _print(
+                    args,
+                    {"goal_id": goal.goal_id, "accepted": True, "vehicle": vehicle, "reason": answer.reason},
+                    f"goal {goal.goal_id} accepted by {vehicle} ({answer.reason})",
+                )
+                return 0
+            if not subs:
+                subs = _follow(bus, follower, vehicle)
+            return _wait(args, follower, goal, vehicle)
+    except OperatorError as error:
+        return fail("goal", error)
+
+
+def _follow(bus: Bus, follower: Follower, vehicle: str) -> list[Any]:
+    return [
+        bus.session.declare_subscriber(GOAL_STATUS.key(vehicle, root=bus.root), follower.on_status),
+        bus.session.declare_subscriber(STATE.key(vehicle, root=bus.root), follower.on_state),
+    ]
+
+
+def _wait(args: argparse.Namespace, follower: Follower, goal: Goal, vehicle: str) -> int:
+    end = time.monotonic() + args.wait_timeout
+    interactive = sys.stdout.isatty() and not args.json
+    while not follower.done.wait(0.5):
+        state = follower.state
+        if state is not None and not args.json:
+            line = (
+                f"{vehicle} {goal.goal_id}: distance {state.rho:.3f} m, heading error "
+                f"{math.degrees(state.theta_e):+.2f}°, mode {state.mode}"
+            )
+            print(("\r" + line + "   ") if interactive else line, end="" if interactive else "\n", flush=True)
+        if time.monotonic() > end:
+            if interactive:
+                print()
+            print(
+                f"forkfleet goal: timed out after {args.wait_timeout:g} s waiting for {goal.goal_id}", file=sys.stderr
+            )
+            return 4
+    if interactive:
+        print()
+    final = follower.final
+    assert final is not None
+    result = {
+        "goal_id": goal.goal_id,
+        "vehicle": vehicle,
+        "state": final.state,
+        "reason": final.reason,
+        "error_position": final.error_position,
+        "error_heading": final.error_heading,
+        "duration": None
+        if final.started_at is None or final.ended_at is None
+        else (final.ended_at - final.started_at) / 1e9,
+    }
+    text = f"goal {goal.goal_id} {final.state} on {vehicle}"
+    if final.error_position is not None and final.error_heading is not None:
+        text += f": error {final.error_position:.3f} m, {math.degrees(final.error_heading):+.2f}°"
+    if final.reason:
+        text += f" ({final.reason})"
+    _print(args, result, text)
+    return 0 if final.state == "succeeded" else 1
+
+
+def _print(args: argparse.Namespace, data: dict[str, Any], text: str) -> None:
+    print(json.dumps(data) if args.json else text, flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
