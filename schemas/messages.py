@@ -124,6 +124,11 @@ class GoalStatus(Message):
     accepted_at: Stamp | None = None
     started_at: Stamp | None = None
     ended_at: Stamp | None = None
+    goal_x: Metres | None = None
+    goal_y: Metres | None = None
+    goal_theta: Angle | None = None
+    tolerance_position: float | None = Field(default=None, gt=0.0)
+    tolerance_heading: float | None = Field(default=None, gt=0.0)
 
 
 class StatusBits(Message):

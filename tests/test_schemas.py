@@ -10,26 +10,26 @@ from pydantic import ValidationError
 
 from schemas import (
     ALL_MODELS,
-    DispatchReply,
-    DispatchRequest,
-    FleetStatus,
-    GoalCancel,
-    Mission,
-    MissionStep,
-    VehicleStatus,
     KEY_TABLE,
     ActuatorFeedback,
     ControllerState,
+    DispatchReply,
+    DispatchRequest,
     DriveCommand,
     EStop,
+    FleetStatus,
     Goal,
+    GoalCancel,
     GoalReply,
     GoalStatus,
     Health,
     Message,
     MessageRejected,
+    Mission,
+    MissionStep,
     Pose2D,
     StatusBits,
+    VehicleStatus,
     decode,
     match_key,
     model_for_key,
@@ -111,6 +111,15 @@ EXAMPLES: dict[type[Message], dict[str, object]] = {
         counters={"polls": 10},
         uptime=3.5,
     ),
+    GoalCancel: dict(stamp=10, goal_id="g-1", reason="operator"),
+    MissionStep: dict(x=1.0, y=2.0, theta=0.5, dwell=3.0),
+    Mission: dict(stamp=11, mission_id="m-1", vehicle="any", steps=[{"x": 1.0, "y": 2.0, "theta": 0.5}]),
+    DispatchRequest: dict(stamp=12, action="estop", vehicle="any", source="cli", reason="drill"),
+    DispatchReply: dict(
+        stamp=13, accepted=True, reason="ok", vehicle="forklift-1", goal_id="g-1", vehicles=["forklift-1"]
+    ),
+    VehicleStatus: dict(vehicle="forklift-1", services=["plc"], pose=[1.0, 2.0, 0.1], mode="local", idle=False),
+    FleetStatus: dict(stamp=14, vehicles=[{"vehicle": "forklift-1"}]),
 }
 
 
@@ -230,6 +239,9 @@ def test_messages_are_immutable() -> None:
         ("fleet/forklift-1/goal/cancel", GoalCancel, "forklift-1", None),
         ("fleet/_/dispatcher/mission", Mission, "_", None),
         ("fleet/_/dispatcher/status", FleetStatus, "_", None),
+        ("fleet/forklift-1/goal/cancel", GoalCancel, "forklift-1", None),
+        ("fleet/_/dispatcher/mission", Mission, "_", None),
+        ("fleet/_/dispatcher/status", FleetStatus, "_", None),
     ],
 )
 def test_key_table_resolves_every_key(key: str, model: type[Message], vehicle: str, service: str | None) -> None:
@@ -242,7 +254,14 @@ def test_key_table_resolves_every_key(key: str, model: type[Message], vehicle: s
 
 @pytest.mark.parametrize(
     "key",
-    ["fleet/_/pose", "fleet/Bad/pose", "fleet/forklift-1", "other/forklift-1/pose", "fleet/forklift-1/x"],
+    [
+        "fleet/_/pose",
+        "fleet/forklift-1/dispatcher/goal",
+        "fleet/Bad/pose",
+        "fleet/forklift-1",
+        "other/forklift-1/pose",
+        "fleet/forklift-1/x",
+    ],
 )
 def test_key_table_refuses_unknown_keys(key: str) -> None:
     assert model_for_key(key) is None

@@ -33,6 +33,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "cancel": ("tools.ops.cancel_cmd", "cancel a truck's goal, queue and mission"),
     "estop": ("tools.ops.estop_cmd", "engage or release the e-stop of a truck or of all"),
     "status": ("tools.ops.status_cmd", "the fleet: services, poses, modes, goals, faults"),
+    "record": ("services.recorder.main", "record every topic to MCAP"),
+    "replay": ("tools.replay.main", "MCAP recordings into Rerun (.rrd, a viewer, or a web viewer)"),
     "dispatcher": ("services.dispatcher.main", "the fleet dispatcher"),
     "controller": ("services.controller.main", "the controller service (pose → drive command)"),
     "localisation": ("services.localisation.main", "the localisation service (NAV200 → pose)"),

@@ -319,4 +319,15 @@ class GoalTracker:
         now: int,
         **fields: Any,
     ) -> GoalStatus:
-        return GoalStatus(stamp=now, vehicle=self.config.vehicle, goal_id=goal.goal_id, state=state, **fields)
+        return GoalStatus(
+            stamp=now,
+            vehicle=self.config.vehicle,
+            goal_id=goal.goal_id,
+            state=state,
+            goal_x=goal.x,
+            goal_y=goal.y,
+            goal_theta=goal.theta,
+            tolerance_position=goal.tolerance_position,
+            tolerance_heading=goal.tolerance_heading,
+            **fields,
+        )

@@ -1,0 +1,49 @@
+"""``forkfleet record``: every topic of the fleet to MCAP.
+
+Examples::
+
+    forkfleet record --out recordings
+    forkfleet record --out recordings --keys 'forklift-1/**' --split-size 100 --split-duration 600
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from services.common.runtime import ServiceRuntime
+from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
+from services.recorder.service import Recorder, RecorderConfig
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet record", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--out", type=Path, default=Path("recordings"), help="folder for the .mcap files")
+    parser.add_argument("--keys", default="**", help="key expression under the root (default **)")
+    parser.add_argument("--split-size", type=float, default=512.0, metavar="MB", help="start a new file at MB")
+    parser.add_argument("--split-duration", type=float, default=3600.0, metavar="S", help="new file every S s")
+    parser.add_argument("--log-level", default="INFO")
+    add_zenoh_arguments(parser, ("--zenoh-config", "--config"))
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.split_size <= 0 or args.split_duration <= 0:
+        print("forkfleet record: --split-size and --split-duration must be > 0", file=sys.stderr)
+        return 2
+    config = RecorderConfig(args.out, keys=args.keys, split_size=args.split_size, split_duration=args.split_duration)
+    with ServiceRuntime("recorder", "_", settings_from_args(args)) as runtime:
+        runtime.install_signal_handlers()
+        recorder = Recorder(config, runtime)
+        recorder.run()
+        print(f"recorded {len(recorder.files)} file(s): {', '.join(str(p) for p in recorder.files)}", flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))

@@ -1,0 +1,176 @@
+"""The recorder service: subscribes ``<root>/**``, queues samples from the Zenoh callback (never blocking), and
+one writer thread writes them to MCAP, flushing at least every second and rotating by size and duration.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import platform
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import IO, Any
+
+from schemas import now_ns
+from services.common.runtime import ServiceRuntime
+from services.recorder.writer import RecordingWriter, TopicCounts
+
+log = logging.getLogger(__name__)
+PACKAGES = ("forkfleet", "eclipse-zenoh", "mcap", "pydantic", "numpy", "pymodbus", "pyserial", "rerun-sdk")
+
+
+@dataclass
+class RecorderConfig:
+    out: Path
+    keys: str = "**"
+    split_size: float = 512.0
+    """MB per file before a new one is started."""
+    split_duration: float = 3600.0
+    """Seconds per file before a new one is started."""
+    flush_period: float = 1.0
+    queue_size: int = 200_000
+    prefix: str = "fleet"
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+class Recorder:
+    def __init__(self, config: RecorderConfig, runtime: ServiceRuntime) -> None:
+        self.config = config
+        self.runtime = runtime
+        self.queue: queue.Queue[tuple[str, bytes, int]] = queue.Queue(maxsize=config.queue_size)
+        self.totals: dict[str, TopicCounts] = {}
+        self.files: list[Path] = []
+        self._file: IO[bytes] | None = None
+        self._writer: RecordingWriter | None = None
+        self._opened = 0.0
+        self._lock = threading.Lock()
+
+    # -- the bus side: never blocks --------------------------------------------------------------------------
+    def on_sample(self, sample: Any) -> None:
+        key = str(sample.key_expr)
+        with self._lock:
+            counts = self.totals.setdefault(key, TopicCounts())
+            counts.received += 1
+        try:
+            self.queue.put_nowait((key, sample.payload.to_bytes(), now_ns()))
+        except queue.Full:
+            with self._lock:
+                counts.dropped += 1
+
+    # -- files -----------------------------------------------------------------------------------------------
+    def _open(self) -> None:
+        self.config.out.mkdir(parents=True, exist_ok=True)
+        name = dt.datetime.now(dt.UTC).strftime(f"{self.config.prefix}-%Y%m%dT%H%M%S.%fZ.mcap")
+        path = self.config.out / name
+        self._file = path.open("wb")
+        self._writer = RecordingWriter(self._file, root=self.runtime.root)
+        self._writer.metadata("forkfleet.versions", versions())
+        self._writer.metadata(
+            "forkfleet.recorder",
+            {
+                "keys": self.config.keys,
+                "root": self.runtime.root,
+                "part": str(len(self.files)),
+                "split_size_mb": str(self.config.split_size),
+                "split_duration_s": str(self.config.split_duration),
+            },
+        )
+        self._opened = time.monotonic()
+        self.files.append(path)
+        log.info("recording to %s", path)
+
+    def _close(self) -> None:
+        if self._writer is not None and self._file is not None:
+            vehicles = sorted({k.split("/")[1] for k in self._writer.counts if k.count("/") >= 2} - {"_"})
+            self._writer.metadata("forkfleet.fleet", {"vehicles": vehicles})
+            self._writer.metadata(
+                "forkfleet.counts",
+                {key: f"{c.written} written, {c.invalid} invalid" for key, c in self._writer.counts.items()},
+            )
+            self._writer.finish()
+            self._file.close()
+        self._writer, self._file = None, None
+
+    def _rotate_if_due(self) -> None:
+        writer = self._writer
+        if writer is None:
+            self._open()
+            return
+        too_big = writer.bytes_written >= self.config.split_size * 1e6
+        too_old = time.monotonic() - self._opened >= self.config.split_duration
+        if too_big or too_old:
+            self._close()
+            self._open()
+
+    # -- the writer thread -----------------------------------------------------------------------------------
+    def run(self) -> None:
+        rt = self.runtime
+        rt.declare(rt.session.declare_subscriber(f"{rt.root}/{self.config.keys}", self.on_sample))
+        self._open()
+        last_flush = time.monotonic()
+        try:
+            while not rt.stop_event.is_set():
+                self._drain(timeout=0.05)
+                if time.monotonic() - last_flush >= self.config.flush_period:
+                    assert self._writer is not None
+                    self._writer.flush()
+                    last_flush = time.monotonic()
+                    self._rotate_if_due()
+                    self._report()
+            self._drain(timeout=0.0)
+        finally:
+            self._close()
+            self._report()
+
+    def _drain(self, timeout: float) -> None:
+        try:
+            first = self.queue.get(timeout=timeout) if timeout > 0 else self.queue.get_nowait()
+        except queue.Empty:
+            return
+        batch = [first]
+        while len(batch) < 10_000:
+            try:
+                batch.append(self.queue.get_nowait())
+            except queue.Empty:
+                break
+        assert self._writer is not None
+        for key, payload, log_time in batch:
+            valid = self._writer.write(key, payload, log_time)
+            with self._lock:
+                counts = self.totals.setdefault(key, TopicCounts())
+                counts.written += 1
+                counts.invalid += 0 if valid else 1
+
+    def _report(self) -> None:
+        health = self.runtime.health
+        with self._lock:
+            totals = list(self.totals.items())
+        by_kind: dict[str, TopicCounts] = {}
+        for key, counts in totals:
+            kind = "/".join(key.split("/")[2:3]) or key
+            agg = by_kind.setdefault(kind, TopicCounts())
+            agg.received += counts.received
+            agg.written += counts.written
+            agg.dropped += counts.dropped
+            agg.invalid += counts.invalid
+        with health._lock:
+            health.counters.clear()
+            health.counters["files"] = len(self.files)
+            for name in ("received", "written", "dropped", "invalid"):
+                health.counters[name] = sum(getattr(c, name) for _, c in totals)
+            for kind, agg in sorted(by_kind.items())[:12]:
+                health.counters[f"written:{kind}"[:64]] = agg.written
+                health.counters[f"dropped:{kind}"[:64]] = agg.dropped

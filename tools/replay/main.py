@@ -1,0 +1,136 @@
+"""``forkfleet replay``: MCAP recordings into Rerun.
+
+Examples::
+
+    forkfleet replay recordings/*.mcap --save run.rrd
+    forkfleet replay run.mcap --connect                          # a running viewer (rerun+http://127.0.0.1:9876/proxy)
+    forkfleet replay run.mcap --serve-web                        # headless web viewer on 127.0.0.1
+    forkfleet replay run.mcap --vehicle forklift-1 --from 10 --to 60 --save part.rrd
+
+Rotated parts replay as one, in order; a truncated file is recovered up to its last complete chunk and the
+loss is reported. ``--from``/``--to`` are seconds from the first message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+from schemas.keys import check_vehicle
+from tools.replay.read import ReadReport, Record, read_files
+from tools.replay.rerun_out import blueprint, collect, send
+
+
+def windowed(records: Iterator[Record], start: float | None, end: float | None) -> Iterator[Record]:
+    first: int | None = None
+    for record in records:
+        if first is None:
+            first = record.log_time
+        t = (record.log_time - first) / 1e9
+        if start is not None and t < start:
+            continue
+        if end is not None and t > end:
+            continue
+        yield record
+
+
+def convert(
+    paths: list[Path],
+    recording: object,
+    vehicle: str | None = None,
+    start: float | None = None,
+    end: float | None = None,
+    root: str = "fleet",
+) -> tuple[ReadReport, int]:
+    """Read, collect and send; returns the read report and the number of rows sent."""
+    report = ReadReport()
+    collected = collect(windowed(read_files(paths, report), start, end), root=root, vehicle=vehicle)
+    rows = send(collected, recording)
+    return report, rows
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet replay", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("files", nargs="+", type=Path, metavar="FILE.mcap")
+    sink = parser.add_mutually_exclusive_group(required=True)
+    sink.add_argument("--save", type=Path, metavar="OUT.rrd", help="write an .rrd file")
+    sink.add_argument(
+        "--connect",
+        nargs="?",
+        const="rerun+http://127.0.0.1:9876/proxy",
+        metavar="URL",
+        help="send to a running viewer",
+    )
+    sink.add_argument("--serve-web", action="store_true", help="serve a web viewer")
+    parser.add_argument("--bind", default="127.0.0.1", help="with --serve-web: address (default loopback)")
+    parser.add_argument("--web-port", type=int, default=9090, help="with --serve-web: web viewer port")
+    parser.add_argument("--vehicle", help="only this vehicle's topics")
+    parser.add_argument("--from", dest="start", type=float, metavar="T", help="seconds from the first message")
+    parser.add_argument("--to", dest="end", type=float, metavar="T", help="seconds from the first message")
+    parser.add_argument("--root", default="fleet")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    import rerun as rr
+
+    missing = [str(p) for p in args.files if not p.is_file()]
+    if missing:
+        print(f"forkfleet replay: no such file: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    if args.vehicle:
+        try:
+            check_vehicle(args.vehicle)
+        except ValueError as error:
+            print(f"forkfleet replay: {error}", file=sys.stderr)
+            return 2
+    if args.start is not None and args.end is not None and args.end < args.start:
+        print("forkfleet replay: --to is before --from", file=sys.stderr)
+        return 2
+    recording = rr.RecordingStream("forkfleet", recording_id=args.files[0].stem)
+    target = args.save
+    if args.serve_web:
+        target = Path(tempfile.mkdtemp(prefix="forkfleet-replay-")) / "replay.rrd"
+    if target is not None:
+        recording.save(target, default_blueprint=blueprint(args.root))
+    else:
+        recording.connect_grpc(args.connect, default_blueprint=blueprint(args.root))
+    started = time.perf_counter()
+    report, rows = convert(args.files, recording, args.vehicle, args.start, args.end, args.root)
+    recording.flush()
+    recording.disconnect()
+    print(
+        f"{report.describe()}; {rows} rows sent in {time.perf_counter() - started:.1f} s"
+        + (f" to {target}" if target is not None else f" to {args.connect}"),
+        flush=True,
+    )
+    if report.messages == 0:
+        print("forkfleet replay: nothing to replay", file=sys.stderr)
+        return 1
+    if args.serve_web:
+        print(f"web viewer on http://{args.bind}:{args.web_port} (Ctrl-C to stop)", flush=True)
+        return subprocess.call(
+            [
+                sys.executable,
+                "-m",
+                "rerun",
+                "--serve-web",
+                "--bind",
+                args.bind,
+                "--web-viewer-port",
+                str(args.web_port),
+                str(target),
+            ]
+        )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
