@@ -27,6 +27,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "nav200": ("tools.nav200_cmd", "NAV200 tools: decode telegrams, probe a sensor, run the emulator"),
     "router": ("tools.router", "a Zenoh router in a Python session"),
     "plc": ("tools.plc_cmd", "the PLC actuation service; 'plc emulate', 'plc probe'"),
+    "check": ("tools.check", "exit 0 when liveliness tokens are up (health checks)"),
+    "demo": ("tools.demo", "the whole stack on the simulator: two goals, recorded, converted for Rerun"),
     "up": ("tools.launcher", "the whole stack on this machine (router, simulator, trucks, dispatcher)"),
     "goal": ("tools.ops.goal", "send a truck (or 'any') to a pose"),
     "mission": ("tools.ops.mission_cmd", "run a mission (poses with dwell times) from a JSON file"),

@@ -105,8 +105,8 @@ class RecordingWriter:
 
     def flush(self) -> None:
         """Close the chunk in progress and push it to the stream (a crash loses nothing written before)."""
-        self.writer.flush()
+        self.writer.flush()  # type: ignore[no-untyped-call]
 
     def finish(self) -> None:
         """Write the summary section; the file is complete."""
-        self.writer.finish()
+        self.writer.finish()  # type: ignore[no-untyped-call]
