@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/forkfleet paper --out $(DEMO_OUT)
+	$(BIN)/forkfleet demo --out $(DEMO_OUT)
 
 test: lint typecheck pytest
 
@@ -35,7 +35,7 @@ bench: $(STAMP)
 	$(BIN)/forkfleet bench all
 
 paper: $(STAMP)
-	$(BIN)/forkfleet paper --out paper
+	$(BIN)/forkfleet paper --out paper-out
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) bench-results .mypy_cache .ruff_cache .pytest_cache

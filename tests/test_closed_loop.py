@@ -102,3 +102,11 @@ def test_scenario_validation() -> None:
     with pytest.raises(ValueError, match="unknown scenario"):
         scenario("nope")
     assert {"paper-sim-none", "paper-sim-random", "paper-sim-constant", "paper-experiment", "ring"} <= set(SCENARIOS)
+
+
+def test_robust_reaches_a_goal_behind_that_the_hybrid_cannot() -> None:
+    s = replace(scenario("paper-experiment"), start=(2.0, 0.0, 0.0), duration=60.0)
+    hybrid = simulate(s, seed=0).summary()
+    robust = simulate(replace(s, params=replace(s.params, controller="robust")), seed=0).summary()
+    assert not hybrid["converged"]
+    assert robust["converged"] and robust["error"]["position"] <= 0.02

@@ -48,8 +48,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
     parser.add_argument("--controller-1", default="hybrid", help="controller for truck 1 (default hybrid)")
-    parser.add_argument("--controller-2", default="hybrid", help="controller for truck 2 (default hybrid)")
-    parser.add_argument("--timeout", type=float, default=150.0, help="seconds to wait for the goals")
+    parser.add_argument(
+        "--controller-2",
+        default="robust",
+        help="controller for truck 2 (default robust: the paper's law cannot reverse onto a goal behind)",
+    )
+    parser.add_argument("--timeout", type=float, default=90.0, help="seconds to wait for the goals")
     return parser
 
 

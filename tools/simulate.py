@@ -44,7 +44,11 @@ NOISE_PRESETS: dict[str, tuple[MeasurementNoise, InputDisturbance]] = {
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     """The scenario flags shared by ``sim`` and ``montecarlo``; each overrides the named scenario."""
     parser.add_argument("--scenario", required=True, choices=sorted(SCENARIOS), help="named scenario")
-    parser.add_argument("--controller", choices=("hybrid", "global"), help="hybrid law (28) or global (18)")
+    parser.add_argument(
+        "--controller",
+        choices=("hybrid", "global", "robust"),
+        help="hybrid law (28), global (18), or robust (hybrid + direction choice, in progress)",
+    )
     parser.add_argument("--gains", help="gain set: paper-sim or paper-experiment")
     parser.add_argument(
         "--steering-form",

@@ -16,7 +16,7 @@ from schemas import Goal, GoalReply, GoalStatus, Pose2D
 from services.controller.law import MODE_GLOBAL, MODE_LOCAL, Goal2D, LawState, initial_state, update, wrap_angle
 from services.controller.params import GAIN_SETS, ControlParams, Gains, Options, gain_set
 
-ControllerKind = Literal["hybrid", "global"]
+ControllerKind = Literal["hybrid", "global", "robust"]
 MODE_NAME = {MODE_GLOBAL: "global", MODE_LOCAL: "local"}
 
 
@@ -37,7 +37,7 @@ class ControllerConfig:
     success_dwell: float = 1.0
     goal_timeout: float = 300.0
     control_period: float = 0.1
-    controllers: tuple[str, ...] = ("hybrid", "global")
+    controllers: tuple[str, ...] = ("hybrid", "global", "robust")
     """Controllers a goal may ask for."""
 
     @classmethod

@@ -122,6 +122,8 @@ class LawState:
     settled: Flag = False
     settle_time: Real = 0.0
     delta_hold: Real = 0.0
+    reverse: Flag = False
+    """``robust`` only: driving in reverse (the law runs on the reversed truck θ + π, −v, −δ)."""
 
 
 def initial_state(shape: tuple[int, ...] = ()) -> LawState:
@@ -133,6 +135,7 @@ def initial_state(shape: tuple[int, ...] = ()) -> LawState:
         settled=np.zeros(shape, dtype=bool),
         settle_time=np.zeros(shape),
         delta_hold=np.zeros(shape),
+        reverse=np.zeros(shape, dtype=bool),
     )
 
 
@@ -155,22 +158,53 @@ class Goal2D:
     theta: Real
 
 
+DIRECTION_HYSTERESIS = 0.6
+"""Switch direction only when the other frame's cost is below this share of the current one's."""
+
+
+def choose_reverse(was_reverse: Flag, x: Real, y: Real, theta: Real, goal: Goal2D, gains: Gains) -> Flag:
+    """Drive in reverse when the reversed truck reaches the goal more cheaply (with hysteresis)."""
+    forward = navigation(x, y, theta, goal.x, goal.y, goal.theta)
+    backward = navigation(x, y, np.add(theta, np.pi), goal.x, goal.y, np.add(goal.theta, np.pi))
+    cost_f = gains.k_phi * forward.phi**2 + forward.alpha**2
+    cost_r = gains.k_phi * backward.phi**2 + backward.alpha**2
+    switch_to_reverse = np.less(cost_r, DIRECTION_HYSTERESIS * cost_f)
+    switch_to_forward = np.less(cost_f, DIRECTION_HYSTERESIS * cost_r)
+    wanted = np.where(was_reverse, ~switch_to_forward, switch_to_reverse)
+    far = np.greater(forward.rho, 2.0 * gains.eps_p)
+    return np.where(far, wanted, was_reverse)  # type: ignore[no-any-return]
+
+
 def update(
     state: LawState, x: Real, y: Real, theta: Real, goal: Goal2D, params: ControlParams, dt: float
 ) -> tuple[LawState, Command]:
-    """One control sample: measured pose in, new memory and command out (no I/O, no clock)."""
+    """One control sample: measured pose in, new memory and command out (no I/O, no clock).
+
+    ``robust`` (in progress, beyond the paper) is the hybrid law with a direction of travel chosen per goal: a
+    reversing truck is the same kinematics with θ + π, −v and −δ, so the law runs on whichever frame makes the
+    goal cheaper to reach (k_φ φ² + α²), switching only when the other is clearly cheaper (hysteresis) and
+    never inside 2 ε_p of the goal.
+    """
     gains, options = params.gains, params.options
+    reverse: Flag = False
+    if params.controller == "robust":
+        reverse = choose_reverse(state.reverse, x, y, theta, goal, gains)
+        theta = np.where(reverse, np.add(theta, np.pi), theta)
+        goal = Goal2D(goal.x, goal.y, np.where(reverse, np.add(goal.theta, np.pi), goal.theta))
     nav = navigation(x, y, theta, goal.x, goal.y, goal.theta)
     v = drive_speed(nav, gains)
     local: Flag
     delta_raw: Real
-    if params.controller == "hybrid":
+    if params.controller in ("hybrid", "robust"):
         local = in_local_set(nav, gains, state.local, options.hysteresis)
         delta_raw = np.where(local, steer_local(nav, v, gains), steer_global(nav, v, gains))
     else:
         local = np.zeros(np.shape(nav.rho), dtype=bool) if np.ndim(nav.rho) else False
         delta_raw = steer_global(nav, v, gains)
     delta = np.clip(delta_raw, -gains.delta_max, gains.delta_max)
+    if params.controller == "robust":
+        v = np.where(reverse, -np.asarray(v), v)
+        delta = np.where(reverse, -np.asarray(delta), delta)
     mode = np.where(local, MODE_LOCAL, MODE_GLOBAL)
 
     settled: Flag = state.settled
@@ -188,6 +222,6 @@ def update(
         delta = np.where(settled, state.delta_hold, delta)
         mode = np.where(settled, MODE_SETTLED, mode)
 
-    new_state = LawState(local=local, settled=settled, settle_time=settle_time, delta_hold=delta)
+    new_state = LawState(local=local, settled=settled, settle_time=settle_time, delta_hold=delta, reverse=reverse)
     command = Command(v=v, delta=delta, mode=mode, nav=nav, V_g=lyapunov_global(nav, gains), V_l=lyapunov_local(nav))
     return new_state, command

@@ -27,7 +27,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument("--vehicle", required=True, help="vehicle id")
     parser.add_argument("--config", type=Path, help="controller settings (JSON): controller, gains, options, ...")
-    parser.add_argument("--controller", choices=("hybrid", "global"), help="override the configured controller")
+    parser.add_argument(
+        "--controller", choices=("hybrid", "global", "robust"), help="override the configured controller"
+    )
     parser.add_argument("--log-level", default="INFO")
     add_zenoh_arguments(parser)
     return parser

@@ -67,7 +67,7 @@ class Options:
 class ControlParams:
     """Everything the control law needs: the controller kind, gains and options."""
 
-    controller: Literal["hybrid", "global"] = "hybrid"
+    controller: Literal["hybrid", "global", "robust"] = "hybrid"
     gains: Gains = field(default_factory=Gains)
     options: Options = field(default_factory=Options)
 
