@@ -91,7 +91,7 @@ def test_fleet_goals_rejections_cancel_estop_any_status_and_the_recording(
     assert code == 1 and "outside the workspace" in out
     code, out, _ = operator(capsys, router, "goal", "forklift-1", "--pose=1,0,0", "--tolerance=0.001,0.01")
     assert code == 1 and "tighter than the sensor can see" in out
-    code, out, err = operator(capsys, router, "goal", "forklift-9", "--pose=1,0,0")
+    code, out, _ = operator(capsys, router, "goal", "forklift-9", "--pose=1,0,0")
     assert code == 1 and "unknown vehicle" in out
 
     # `any` picks the nearest idle truck: the goal is beside forklift-2.

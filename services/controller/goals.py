@@ -261,7 +261,7 @@ class GoalTracker:
             return []
         goal, accepted_at = self.queue.popleft()
         params = ControlParams(
-            goal.controller or self.config.controller,  # type: ignore[arg-type]
+            goal.controller or self.config.controller,
             self.config.gains,
             self.config.options,
         )

@@ -172,7 +172,7 @@ def choose_reverse(was_reverse: Flag, x: Real, y: Real, theta: Real, goal: Goal2
     switch_to_forward = np.less(cost_f, DIRECTION_HYSTERESIS * cost_r)
     wanted = np.where(was_reverse, ~switch_to_forward, switch_to_reverse)
     far = np.greater(forward.rho, 2.0 * gains.eps_p)
-    return np.where(far, wanted, was_reverse)  # type: ignore[no-any-return]
+    return np.where(far, wanted, was_reverse)
 
 
 def update(
