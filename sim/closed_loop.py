@@ -192,10 +192,8 @@ class RunResult:
         }
 
 
-def simulate(scenario: Scenario, seed: int = 0, index: int = 0, start: Pose | None = None) -> RunResult:
-    """One run (scalar arithmetic), with its trajectory sampled at every control step."""
-    noise = draw_noise(seed, index, scenario.steps, scenario.measurement, scenario.disturbance)
-    columns: dict[str, list[float]] = {name: [] for name in TRAJECTORY_COLUMNS}
+def _recorder(scenario: Scenario, columns: dict[str, list[float]]) -> SampleHook:
+    """A sample hook appending every control step to ``columns``."""
 
     def record(
         k: int,
@@ -226,10 +224,29 @@ def simulate(scenario: Scenario, seed: int = 0, index: int = 0, start: Pose | No
         for name, value in zip(TRAJECTORY_COLUMNS, values, strict=True):
             columns[name].append(float(value))
 
+    return record
+
+
+def simulate(scenario: Scenario, seed: int = 0, index: int = 0, start: Pose | None = None) -> RunResult:
+    """One run (scalar arithmetic), with its trajectory sampled at every control step."""
+    noise = draw_noise(seed, index, scenario.steps, scenario.measurement, scenario.disturbance)
+    columns: dict[str, list[float]] = {name: [] for name in TRAJECTORY_COLUMNS}
+    record = _recorder(scenario, columns)
+
     initial = start if start is not None else start_pose(scenario, index)
     metrics = _loop(scenario, initial, noise, (), record)
     trajectory = {name: np.asarray(values) for name, values in columns.items()}
     return RunResult(scenario, seed, metrics, trajectory)
+
+
+def simulate_with_noise(scenario: Scenario, noise: NoiseDraw, start: Pose, seed: int = 0) -> RunResult:
+    """One run with the given per-step measurement errors and input disturbances (what-if replay feeds the
+    residuals and disturbance estimates of a recording here)."""
+    if noise.measurement.shape != (scenario.steps, 3) or noise.inputs.shape != (scenario.steps, 3):
+        raise ValueError(f"noise must have {scenario.steps} rows of 3 columns")
+    columns: dict[str, list[float]] = {name: [] for name in TRAJECTORY_COLUMNS}
+    metrics = _loop(scenario, start, noise, (), _recorder(scenario, columns))
+    return RunResult(scenario, seed, metrics, {name: np.asarray(values) for name, values in columns.items()})
 
 
 def start_pose(scenario: Scenario, index: int) -> Pose:

@@ -37,6 +37,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "status": ("tools.ops.status_cmd", "the fleet: services, poses, modes, goals, faults"),
     "record": ("services.recorder.main", "record every topic to MCAP"),
     "replay": ("tools.replay.main", "MCAP recordings into Rerun (.rrd, a viewer, or a web viewer)"),
+    "report": ("tools.report", "per-goal report of a recording (Markdown, JSON, plots)"),
+    "what-if": ("tools.whatif", "re-simulate a recording's goals with a changed controller"),
     "dispatcher": ("services.dispatcher.main", "the fleet dispatcher"),
     "controller": ("services.controller.main", "the controller service (pose → drive command)"),
     "localisation": ("services.localisation.main", "the localisation service (NAV200 → pose)"),

@@ -1,0 +1,122 @@
+"""A recording as per-vehicle time series and goals: the common ground of ``report`` and ``what-if``."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from schemas.keys import match_key
+from tools.replay.read import ReadReport, read_files
+
+SERIES_FIELDS: dict[str, tuple[str, ...]] = {
+    "pose": ("x", "y", "theta"),
+    "truth": ("x", "y", "theta"),
+    "cmd": ("v", "delta"),
+    "feedback": ("v", "delta", "v_setpoint", "delta_setpoint"),
+    "state": ("rho", "theta_e", "alpha", "phi"),
+}
+
+
+@dataclass
+class Series:
+    t: NDArray[np.float64]
+    """Message stamps, s since the Unix epoch."""
+    values: dict[str, NDArray[np.float64]]
+    text: dict[str, list[str]] = field(default_factory=dict)
+
+    def at(self, name: str, t: float) -> float:
+        """The value at the last sample at or before ``t`` (the first sample if none)."""
+        index = max(0, int(np.searchsorted(self.t, t, side="right")) - 1)
+        return float(self.values[name][index])
+
+    def window(self, start: float, end: float) -> NDArray[np.bool_]:
+        return (self.t >= start) & (self.t <= end)
+
+
+@dataclass
+class GoalRun:
+    vehicle: str
+    goal_id: str
+    goal: tuple[float, float, float]
+    tolerance: tuple[float, float]
+    start: float
+    end: float | None
+    state: str
+    reason: str
+    error_position: float | None
+    error_heading: float | None
+
+
+@dataclass
+class Recording:
+    series: dict[str, dict[str, Series]]
+    """vehicle → topic name → series."""
+    goals: list[GoalRun]
+    report: ReadReport
+    faults: dict[str, list[tuple[float, str]]]
+    wheelbase: float = 1.2
+
+    def vehicle(self, vehicle: str, name: str) -> Series | None:
+        return self.series.get(vehicle, {}).get(name)
+
+
+def load(paths: list[Path], root: str = "fleet") -> Recording:
+    rows: dict[tuple[str, str], list[tuple[float, tuple[float, ...], str]]] = defaultdict(list)
+    statuses: list[dict[str, Any]] = []
+    faults: dict[str, list[tuple[float, str]]] = defaultdict(list)
+    report = ReadReport()
+    for record in read_files(paths, report):
+        found = match_key(record.topic, root)
+        if found is None or found.vehicle == "_":
+            continue
+        name = found.spec.name
+        if name not in SERIES_FIELDS and name != "goal_status":
+            continue
+        data = json.loads(record.data)
+        t = int(data.get("stamp", record.publish_time)) / 1e9
+        if name == "goal_status":
+            statuses.append(data)
+            continue
+        rows[(found.vehicle, name)].append(
+            (t, tuple(float(data[f]) for f in SERIES_FIELDS[name]), str(data.get("mode", "")))
+        )
+        if name == "feedback" and data.get("faults"):
+            faults[found.vehicle].append((t, ",".join(data["faults"])))
+    series: dict[str, dict[str, Series]] = defaultdict(dict)
+    for (vehicle, name), samples in rows.items():
+        samples.sort(key=lambda row: row[0])
+        t = np.array([s[0] for s in samples])
+        matrix = np.array([s[1] for s in samples])
+        values = {f: matrix[:, i] for i, f in enumerate(SERIES_FIELDS[name])}
+        series[vehicle][name] = Series(t, values, {"mode": [s[2] for s in samples]})
+    return Recording(dict(series), goals_from(statuses), report, dict(faults))
+
+
+def goals_from(statuses: list[dict[str, Any]]) -> list[GoalRun]:
+    runs: dict[tuple[str, str], GoalRun] = {}
+    for s in sorted(statuses, key=lambda row: row["stamp"]):
+        key = (s["vehicle"], s["goal_id"])
+        if s["state"] == "active" and s.get("goal_x") is not None:
+            runs[key] = GoalRun(
+                s["vehicle"],
+                s["goal_id"],
+                (s["goal_x"], s["goal_y"], s["goal_theta"]),
+                (s.get("tolerance_position") or 0.05, s.get("tolerance_heading") or 0.02),
+                s["stamp"] / 1e9,
+                None,
+                "active",
+                "",
+                None,
+                None,
+            )
+        elif key in runs and s["state"] in ("succeeded", "aborted", "canceled"):
+            run = runs[key]
+            run.end, run.state, run.reason = s["stamp"] / 1e9, s["state"], s.get("reason", "")
+            run.error_position, run.error_heading = s.get("error_position"), s.get("error_heading")
+    return sorted(runs.values(), key=lambda r: r.start)
