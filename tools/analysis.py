@@ -91,10 +91,10 @@ def load(paths: list[Path], root: str = "fleet") -> Recording:
     series: dict[str, dict[str, Series]] = defaultdict(dict)
     for (vehicle, name), samples in rows.items():
         samples.sort(key=lambda row: row[0])
-        t = np.array([s[0] for s in samples])
+        times = np.array([s[0] for s in samples])
         matrix = np.array([s[1] for s in samples])
         values = {f: matrix[:, i] for i, f in enumerate(SERIES_FIELDS[name])}
-        series[vehicle][name] = Series(t, values, {"mode": [s[2] for s in samples]})
+        series[vehicle][name] = Series(times, values, {"mode": [s[2] for s in samples]})
     return Recording(dict(series), goals_from(statuses), report, dict(faults))
 
 

@@ -235,7 +235,7 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, ValueError, TypeError) as error:
         print(f"forkfleet what-if: {error}", file=sys.stderr)
         return 2
-    params = ControlParams(args.mode or config.controller, config.gains, config.options)  # type: ignore[arg-type]
+    params = ControlParams(args.mode or config.controller, config.gains, config.options)
     rec = load(args.files)
     goals = [g for g in rec.goals if g.vehicle == args.vehicle]
     if not goals:
