@@ -82,6 +82,11 @@ def test_fleet_goals_rejections_cancel_estop_any_status_and_the_recording(
     session = zsession_factory(router)
     watch = Watch(session)
 
+    def known_poses() -> int:
+        code, out, _ = operator(capsys, router, "status", "--json")
+        return sum(v["pose"] is not None for v in json.loads(out)["vehicles"]) if code == 0 else 0
+
+    wait_for(lambda: known_poses() == 2, 10, "the dispatcher to know both trucks' poses")
     code, out, _ = operator(capsys, router, "status", "--json")
     status = json.loads(out)
     assert code == 0 and [v["vehicle"] for v in status["vehicles"]] == ["forklift-1", "forklift-2"]

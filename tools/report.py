@@ -9,6 +9,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
@@ -55,9 +56,7 @@ def goal_metrics(rec: Recording, run: GoalRun) -> dict[str, Any]:
     if state is not None and len(state.t):
         mask = state.window(run.start, end)
         modes = [m for m, keep in zip(state.text["mode"], mask, strict=True) if keep]
-        out["mode_switches"] = sum(
-            1 for a, b in zip(modes, modes[1:], strict=False) if a != b and {a, b} <= {"global", "local"}
-        )
+        out["mode_switches"] = sum(1 for a, b in itertools.pairwise(modes) if a != b and {a, b} <= {"global", "local"})
     if cmd is not None and run.end is not None and run.state == "succeeded":
         rest = cmd.window(run.end, run.end + REST_WINDOW)
         delta = cmd.values["delta"][rest]
