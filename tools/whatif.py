@@ -198,7 +198,8 @@ def table(rows: list[dict[str, Any]]) -> str:
         return "—" if value is None else (f"{value:.{digits}f}" if isinstance(value, float) else str(value))
 
     lines = [
-        "| vehicle | goal | run | state | final error (m) | heading (rad) | time to goal (s) | steering activity (rad) |",
+        "| vehicle | goal | run | state | final error (m) | heading (rad) | time to goal (s) | "
+        "steering activity (rad) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
