@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+import zstandard
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -74,8 +76,8 @@ def read_stream(stream: IO[bytes], report: ReadReport, name: str, size: int | No
                 pass
             position = stream.tell() if stream.seekable() else position
         complete = True
-    except (McapError, EOFError, ValueError, OSError, KeyError):
-        pass
+    except (McapError, EOFError, ValueError, OSError, KeyError, struct.error, zstandard.ZstdError):
+        pass  # a truncated tail: everything before it has been yielded
     if not complete:
         report.truncated.append(name)
         if size is not None:

@@ -1,0 +1,332 @@
+"""Recording and replay: the MCAP writer on byte streams, the recorder process (counts, flagging, SIGKILL,
+rotation), truncated files, and report / what-if on a real stack run."""
+
+from __future__ import annotations
+
+import io
+import json
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+
+from schemas import Pose2D, now_ns
+from services.recorder.writer import INVALID_FLAG, RecordingWriter, stamp_of
+from tests.conftest import Process, free_port, wait_for
+from tools import cli
+from tools.replay.read import ReadReport, read_files, read_stream
+
+
+def pose(i: int) -> bytes:
+    return Pose2D(stamp=1_000_000 + i, x=i * 0.1, y=0.0, theta=0.0, quality=90, reflectors=5, source="sim").to_json()
+
+
+def test_writer_and_reader_round_trip_on_bytesio() -> None:
+    buffer = io.BytesIO()
+    writer = RecordingWriter(buffer)
+    writer.metadata("forkfleet.test", {"answer": 42})
+    for i in range(50):
+        writer.write("fleet/forklift-1/pose", pose(i), log_time=2_000_000 + i)
+    assert writer.write("fleet/forklift-1/pose", b'{"x": "not a pose"}', log_time=3_000_000) is False
+    writer.write("fleet/forklift-1/unknown/topic", b"raw", log_time=3_000_001)
+    writer.finish()
+    buffer.seek(0)
+    report = ReadReport()
+    records = list(read_stream(buffer, report, "memory"))
+    assert [r.data for r in records[:50]] == [pose(i) for i in range(50)]
+    assert records[0].publish_time == 1_000_000 and records[0].log_time == 2_000_000
+    assert report.invalid == 1 and report.messages == 51 and not report.truncated
+    assert report.metadata["forkfleet.test"] == {"answer": "42"}
+    buffer.seek(0)
+    reader = make_reader(buffer)
+    channels = {c.id: c for c in reader.get_summary().channels.values()}  # type: ignore[union-attr]
+    flagged = [c for c in channels.values() if c.metadata.get(INVALID_FLAG) == "true"]
+    assert len(flagged) == 1 and flagged[0].topic == "fleet/forklift-1/pose" and flagged[0].schema_id == 0
+    schemas = reader.get_summary().schemas  # type: ignore[union-attr]
+    assert {s.name for s in schemas.values()} == {"forkfleet.Pose2D"}
+    assert stamp_of(b'{"schema":"x","stamp":17,"x":1}') == 17 and stamp_of(b"{}") is None
+
+
+def test_a_truncated_stream_is_read_up_to_its_last_complete_chunk() -> None:
+    buffer = io.BytesIO()
+    writer = RecordingWriter(buffer, chunk_size=2_000)
+    for i in range(400):
+        writer.write("fleet/forklift-1/pose", pose(i), log_time=i)
+        if i % 50 == 49:
+            writer.flush()
+    writer.finish()
+    data = buffer.getvalue()
+    cut = io.BytesIO(data[: len(data) * 2 // 3])
+    report = ReadReport()
+    records = list(read_stream(cut, report, "cut", size=len(data) * 2 // 3))
+    assert report.truncated == ["cut"] and 100 <= len(records) < 400
+    assert [r.data for r in records] == [pose(i) for i in range(len(records))]
+
+
+def start_recorder(spawn: Callable[..., Process], router: str, out: Path, *extra: str) -> Process:
+    proc = spawn("record", "--out", str(out), "--connect", router, *extra)
+    proc.wait_output("recording to")
+    return proc
+
+
+def publish(session: Any, count: int, rate: float, keys: list[str]) -> list[float]:
+    """``count`` rounds of one message per key at ``rate`` rounds per second; returns the send times."""
+    publishers = [session.declare_publisher(key) for key in keys]
+    times = []
+    period = 1.0 / rate
+    begin = time.monotonic()
+    for i in range(count):
+        for pub in publishers:
+            pub.put(pose(i))
+        times.append(time.monotonic())
+        delay = begin + (i + 1) * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    for pub in publishers:
+        pub.undeclare()
+    return times
+
+
+@pytest.mark.timeout(60)
+def test_every_message_published_is_in_the_file(
+    router: str, zsession: Any, spawn: Callable[..., Process], tmp_path: Path
+) -> None:
+    recorder = start_recorder(spawn, router, tmp_path)
+    time.sleep(0.5)
+    keys = [f"fleet/forklift-{i}/pose" for i in range(1, 4)]
+    publish(zsession, 300, 200.0, keys)
+    zsession.put("fleet/forklift-1/cmd", b'{"v": NaN}')
+    time.sleep(0.5)
+    assert recorder.stop(signal.SIGINT) == 0
+    files = sorted(tmp_path.glob("*.mcap"))
+    counts: dict[str, int] = {}
+    with files[0].open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None
+        for _, channel, _ in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        metadata = {m.name for m in reader.iter_metadata()}
+    for key in keys:
+        assert counts[key] == 300, counts
+    assert counts["fleet/forklift-1/cmd"] == 1
+    assert {"forkfleet.versions", "forkfleet.recorder", "forkfleet.counts"} <= metadata
+
+
+@pytest.mark.timeout(60)
+def test_a_killed_recorder_loses_at_most_about_a_second(
+    router: str, zsession: Any, spawn: Callable[..., Process], tmp_path: Path
+) -> None:
+    recorder = start_recorder(spawn, router, tmp_path)
+    time.sleep(0.5)
+    sent: list[float] = []
+    import threading
+
+    thread = threading.Thread(target=lambda: sent.extend(publish(zsession, 800, 200.0, ["fleet/forklift-1/pose"])))
+    thread.start()
+    time.sleep(3.0)
+    recorder.stop(signal.SIGKILL)
+    killed = time.monotonic()
+    thread.join()
+    report = ReadReport()
+    records = [r for r in read_files(sorted(tmp_path.glob("*.mcap")), report) if r.topic == "fleet/forklift-1/pose"]
+    before_kill = sum(1 for t in sent if t <= killed)
+    assert report.truncated, "a killed recorder leaves no summary"
+    lost = before_kill - len(records)
+    assert lost <= 200 * 1.3, f"lost {lost} messages (~{lost / 200:.2f} s)"
+    assert [r.data for r in records] == [pose(i) for i in range(len(records))]
+
+
+@pytest.mark.timeout(60)
+def test_rotated_parts_replay_as_one(
+    router: str, zsession: Any, spawn: Callable[..., Process], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    recorder = start_recorder(spawn, router, tmp_path, "--split-duration", "1")
+    time.sleep(0.3)
+    publish(zsession, 700, 200.0, ["fleet/forklift-1/pose"])
+    time.sleep(0.3)
+    assert recorder.stop(signal.SIGTERM) == 0
+    parts = sorted(tmp_path.glob("*.mcap"))
+    assert len(parts) >= 3
+    report = ReadReport()
+    records = [r for r in read_files(parts, report) if r.topic == "fleet/forklift-1/pose"]
+    assert len(records) == 700 and not report.truncated
+    assert [r.data for r in records] == [pose(i) for i in range(700)]
+    rrd = tmp_path / "all.rrd"
+    assert cli.main(["replay", *map(str, parts), "--save", str(rrd)]) == 0
+    assert f"{report.messages} messages from {len(parts)} file(s)" in capsys.readouterr().out
+    verify = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(rrd)], capture_output=True, check=False
+    )
+    assert verify.returncode == 0
+
+
+@pytest.fixture(scope="module")
+def stack_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A short real stack run: forklift-2 reverses onto a goal behind it (robust), forklift-1 drives ahead."""
+    out = tmp_path_factory.mktemp("stack")
+    scenario = out / "scenario.json"
+    scenario.write_text(
+        json.dumps(
+            {"vehicles": [{"vehicle": "forklift-1", "start": [0, 0, 0]}, {"vehicle": "forklift-2", "start": [0, 6, 0]}]}
+        )
+    )
+    router = f"tcp/127.0.0.1:{free_port()}"
+    config = out / "site.json"
+    config.write_text(
+        json.dumps(
+            {
+                "vehicles": ["forklift-1", "forklift-2"],
+                "router": router,
+                "base_port": free_port() // 2 * 2,
+                "scenario": str(scenario),
+            }
+        )
+    )
+    log = (out / "up.log").open("wb")
+    up = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tools.cli",
+            "up",
+            "--config",
+            str(config),
+            "--record",
+            str(out / "rec"),
+            "--logs",
+            str(out / "logs"),
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    try:
+        wait_for(lambda: b"fleet up in" in (out / "up.log").read_bytes(), 60, "the stack")
+        for vehicle, pose_arg, controller in (
+            ("forklift-2", "--pose=-2,6,0", "robust"),
+            ("forklift-1", "--pose=2.5,0.4,0", "hybrid"),
+        ):
+            code = cli.main(
+                [
+                    "goal",
+                    vehicle,
+                    pose_arg,
+                    "--tolerance=0.05,0.05",
+                    "--controller",
+                    controller,
+                    "--wait",
+                    "--wait-timeout",
+                    "90",
+                    "--connect",
+                    router,
+                    "--id",
+                    f"rec-{vehicle}",
+                ]
+            )
+            assert code == 0
+        time.sleep(1.0)
+    finally:
+        import os
+
+        os.killpg(up.pid, signal.SIGINT)
+        up.wait(30)
+        log.close()
+    return out / "rec"
+
+
+@pytest.mark.timeout(240)
+def test_report_on_a_stack_run(stack_recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    files = sorted(stack_recording.glob("*.mcap"))
+    assert cli.main(["report", *map(str, files), "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "report.json").read_text())
+    goals = {g["goal_id"]: g for g in data["goals"]}
+    assert set(goals) == {"rec-forklift-1", "rec-forklift-2"}
+    for goal in goals.values():
+        assert goal["state"] == "succeeded"
+        assert goal["final_error"]["position"] <= 0.05 and goal["final_error"]["source"] == "truth"
+        assert goal["time_to_goal"] > 0 and goal["mode_switches"] >= 1
+        assert (tmp_path / goal["plot"]).stat().st_size > 5_000
+    assert "| forklift-2 | rec-forklift-2 | succeeded" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.timeout(240)
+def test_what_if_with_the_same_controller_reproduces_the_run_and_a_changed_one_differs(
+    stack_recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    files = [str(p) for p in sorted(stack_recording.glob("*.mcap"))]
+    capsys.readouterr()
+    assert (
+        cli.main(
+            [
+                "what-if",
+                *files,
+                "--vehicle",
+                "forklift-2",
+                "--mode",
+                "robust",
+                "--save",
+                str(tmp_path / "same.rrd"),
+                "--json",
+            ]
+        )
+        == 0
+    )
+    same = json.loads(capsys.readouterr().out.split("written:")[0])[0]
+    assert same["resimulated"]["state"] == "succeeded" == same["recorded"]["state"]
+    assert same["resimulated"]["final_error"] <= 0.05 + 0.02 and same["recorded"]["final_error"] <= 0.05
+    assert (
+        cli.main(
+            [
+                "what-if",
+                *files,
+                "--vehicle",
+                "forklift-2",
+                "--mode",
+                "hybrid",
+                "--save",
+                str(tmp_path / "hybrid.rrd"),
+                "--json",
+            ]
+        )
+        == 0
+    )
+    changed = json.loads(capsys.readouterr().out.split("written:")[0])[0]
+    assert changed["resimulated"]["state"] == "not reached", "the paper's hybrid cannot reverse onto it"
+    for rrd in ("same.rrd", "hybrid.rrd"):
+        verify = subprocess.run(
+            [sys.executable, "-m", "rerun", "rrd", "verify", str(tmp_path / rrd)], capture_output=True, check=False
+        )
+        assert verify.returncode == 0
+
+
+@pytest.mark.timeout(120)
+def test_a_truncated_stack_recording_replays_up_to_its_last_chunk(
+    stack_recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    original = sorted(stack_recording.glob("*.mcap"))[0]
+    data = original.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    assert cli.main(["replay", str(cut), "--save", str(tmp_path / "cut.rrd")]) == 0
+    out = capsys.readouterr().out
+    assert "truncated" in out and "bytes after it lost" in out
+    verify = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(tmp_path / "cut.rrd")], capture_output=True, check=False
+    )
+    assert verify.returncode == 0
+
+
+def test_replay_and_report_argument_errors(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    assert cli.main(["replay", str(tmp_path / "none.mcap"), "--save", str(tmp_path / "x.rrd")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert cli.main(["report", str(tmp_path / "none.mcap")]) == 2
+    with pytest.raises(SystemExit):
+        cli.main(["replay", str(tmp_path / "none.mcap")])
+    assert now_ns() > 0
