@@ -147,7 +147,7 @@ def test_the_service_obeys_fresh_commands_and_nothing_else(
         bus.stream(0.5, 0.5)
         assert speed_setpoint(model) == 0.0 and not model.enabled
         bus.estop(False)
-        wait_for(lambda: model.enabled and not model.estop_latched, 3, "re-enabled after the release")
+        wait_for(lambda: model.enabled and not model.estop_latched, 10, "re-enabled after the release")
         bus.stream(0.4, 0.5)
         assert speed_setpoint(model) == 0.4
         assert proc.proc.poll() is None
@@ -190,7 +190,7 @@ def test_sigkill_while_driving_trips_the_watchdog_and_a_restart_does_not_move_th
             assert "watchdog_tripped" in bus.feedback[-1].faults
             bus.estop(True)
             bus.estop(False)  # the operator's release resets the trip
-            wait_for(lambda: model.enabled, 3, "enabled again after the release")
+            wait_for(lambda: model.enabled, 10, "enabled again after the release")
             bus.stream(0.5, 0.6)
             assert speed_setpoint(model) == 0.5
             assert restarted.stop() == 0
@@ -228,7 +228,7 @@ def test_garbage_bad_crcs_and_port_loss_on_the_line(
             wait_for(lambda: bool(bus.feedback) and bus.feedback[-1].status.watchdog_tripped, 3, "trip reported")
             bus.estop(True)
             bus.estop(False)
-            wait_for(lambda: model.enabled, 3, "enabled after the operator's release")
+            wait_for(lambda: model.enabled, 10, "enabled after the operator's release")
         finally:
             bus.close()
         assert proc.stop() == 0

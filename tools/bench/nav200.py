@@ -131,7 +131,7 @@ def reconnect_time() -> float:
             first = min(t for t in poses if t > back)
             runtime.stop_event.set()
             thread.join(5.0)
-        listener.undeclare()  # type: ignore[no-untyped-call]
+        listener.undeclare()
     link.stop()
     return first - back
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from schemas.keys import match_key
+from schemas.keys import KeyMatch, match_key
 from tools.replay.read import Record, decode_json
 
 ARROW = 0.6
@@ -44,9 +44,13 @@ class Collected:
     vehicles: set[str] = field(default_factory=set)
     wheelbase: float = 1.2
     last_delta: dict[str, float] = field(default_factory=dict)
+    _keys: dict[str, KeyMatch | None] = field(default_factory=dict)
 
     def add(self, record: Record, root: str = "fleet") -> None:
-        found = match_key(record.topic, root)
+        topic = record.topic
+        if topic not in self._keys:
+            self._keys[topic] = match_key(topic, root)
+        found = self._keys[topic]
         if found is None:
             return
         data = decode_json(record.data)

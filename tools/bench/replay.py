@@ -1,0 +1,160 @@
+"""``forkfleet bench replay``: MCAP → .rrd conversion against the mcap streaming reader alone and against a
+per-message ``rr.log`` conversion, on the same file in the same run; and a one-hour, 10-truck recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from schemas import ActuatorFeedback, ControllerState, DriveCommand, Pose2D
+from services.recorder.writer import RecordingWriter
+from tools.bench.report import BenchReport, Figure
+from tools.replay.main import convert
+from tools.replay.read import ReadReport, read_files
+
+RATES = {"pose": 10, "truth": 10, "cmd": 10, "state": 10, "feedback": 20}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--replay-seconds", type=float, default=120.0, help="recorded seconds in the comparison file")
+    parser.add_argument("--replay-hour-trucks", type=int, default=10, help="trucks in the one-hour recording")
+    parser.add_argument("--replay-hour-seconds", type=float, default=3600.0, help="length of the long recording")
+
+
+def synthesize(path: Path, trucks: int, seconds: float) -> int:
+    """A recording with every truck's topics at their rates (payloads as the services write them)."""
+    count = 0
+    with path.open("wb") as stream:
+        writer = RecordingWriter(stream, validate=False)
+        t0 = 1_800_000_000_000_000_000
+        for step in range(int(seconds * 20)):
+            t = t0 + step * 50_000_000
+            for truck in range(trucks):
+                v = f"truck-{truck}"
+                x, y, theta = truck + step * 1e-3, 2.0 + 0.1 * truck, (step % 600) / 100 - 3.0
+                for name, hz in RATES.items():
+                    if step % (20 // hz):
+                        continue
+                    if name in ("pose", "truth"):
+                        data = Pose2D(
+                            stamp=t,
+                            x=x,
+                            y=y,
+                            theta=theta,
+                            quality=90,
+                            reflectors=6,
+                            source="sim" if name == "truth" else "nav200",
+                        ).to_json()
+                    elif name == "cmd":
+                        data = DriveCommand(
+                            stamp=t, vehicle=v, seq=step + 1, v=0.5, delta=0.1, mode="global", pose_stamp=t
+                        ).to_json()
+                    elif name == "state":
+                        data = ControllerState(
+                            stamp=t,
+                            vehicle=v,
+                            rho=1.0,
+                            phi=0.1,
+                            alpha=0.1,
+                            theta_e=0.1,
+                            V_g=1.0,
+                            V_l=1.0,
+                            v=0.5,
+                            delta=0.1,
+                            mode="global",
+                            reason="global → local: entered Ω_l" if step == 100 else "",
+                        ).to_json()
+                    else:
+                        data = ActuatorFeedback(stamp=t, vehicle=v, v=0.5, delta=0.1).to_json()
+                    writer.write(f"fleet/{v}/{name}", data, log_time=t + 1000)
+                    count += 1
+            if step % 20 == 0:
+                writer.flush()
+        writer.finish()
+    return count
+
+
+def reader_rate(path: Path) -> float:
+    begin = time.perf_counter()
+    count = sum(1 for _ in read_files([path], ReadReport()))
+    return count / (time.perf_counter() - begin)
+
+
+def convert_rate(path: Path, out: Path) -> tuple[float, float]:
+    import rerun as rr
+
+    recording = rr.RecordingStream("forkfleet-bench", recording_id=path.stem)
+    recording.save(out)
+    begin = time.perf_counter()
+    report, _ = convert([path], recording)
+    recording.flush()
+    recording.disconnect()
+    elapsed = time.perf_counter() - begin
+    return report.messages / elapsed, elapsed
+
+
+def per_message_rate(path: Path, out: Path) -> float:
+    """The naive conversion: one ``rr.log`` per message."""
+    import rerun as rr
+
+    recording = rr.RecordingStream("forkfleet-bench-naive")
+    recording.save(out)
+    count = 0
+    begin = time.perf_counter()
+    for record in read_files([path], ReadReport()):
+        data = json.loads(record.data)
+        recording.set_time("log_time", timestamp=record.log_time * 1e-9)
+        entity = "/" + record.topic
+        if "x" in data:
+            rr.log(entity, rr.Points2D([[data["x"], data["y"]]]), recording=recording)
+        else:
+            for name in ("v", "delta", "rho"):
+                if name in data:
+                    rr.log(f"{entity}/{name}", rr.Scalars(data[name]), recording=recording)
+        count += 1
+    recording.flush()
+    recording.disconnect()
+    return count / (time.perf_counter() - begin)
+
+
+def run(args: argparse.Namespace) -> BenchReport:
+    report = BenchReport("replay")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        small = folder / "compare.mcap"
+        messages = synthesize(small, 10, args.replay_seconds)
+        baseline = reader_rate(small)
+        rate, _ = convert_rate(small, folder / "compare.rrd")
+        naive = per_message_rate(small, folder / "naive.rrd")
+        report.figures["convert_vs_reader"] = Figure(
+            rate,
+            "msg/s",
+            baseline="mcap streaming reader alone",
+            baseline_value=baseline,
+            target="ratio >= 0.5",
+            met=rate / baseline >= 0.5,
+        )
+        report.figures["convert_vs_per_message_log"] = Figure(
+            rate,
+            "msg/s",
+            baseline="per-message rr.log",
+            baseline_value=naive,
+            target="ratio >= 20",
+            met=rate / naive >= 20,
+        )
+        hour = folder / "hour.mcap"
+        hour_messages = synthesize(hour, args.replay_hour_trucks, args.replay_hour_seconds)
+        _, elapsed = convert_rate(hour, folder / "hour.rrd")
+        report.figures["hour_10_trucks_convert_time"] = Figure(
+            elapsed, "s", target="< 60 s", met=elapsed < 60.0 and args.replay_hour_seconds >= 3600
+        )
+        report.notes.append(
+            f"comparison file: {messages} messages (10 trucks, {args.replay_seconds:g} s); "
+            f"long file: {hour_messages} messages ({args.replay_hour_trucks} trucks, "
+            f"{args.replay_hour_seconds:g} s, {hour.stat().st_size / 1e6:.0f} MB)"
+        )
+    return report
