@@ -14,6 +14,7 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import ActuatorFeedback, GoalStatus, decode, model_for_key
+from services.common.zenoh_config import client_config
 from tests.conftest import Process, free_port, wait_for
 from tools import cli
 
@@ -202,11 +203,7 @@ def zsession_factory() -> Any:
     sessions: list[Any] = []
 
     def open_session(endpoint: str) -> Any:
-        config = zenoh.Config()
-        config.insert_json5("mode", '"client"')
-        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        config.insert_json5("scouting/multicast/enabled", "false")
-        session = zenoh.open(config)
+        session = zenoh.open(client_config(endpoint))
         sessions.append(session)
         return session
 

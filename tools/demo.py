@@ -25,6 +25,7 @@ from typing import Any
 
 from schemas import DispatchReply, Goal, GoalStatus, MessageRejected, decode, now_ns
 from schemas.keys import DISPATCH_GOAL
+from services.common.zenoh_config import client_config, free_port
 from services.controller.law import wrap_angle
 from tools.replay.read import ReadReport, read_files
 
@@ -32,14 +33,6 @@ GOALS = {
     "forklift-1": ((0.0, 0.0, 0.0), "the paper's experiment goal"),
     "forklift-2": ((-2.5, 6.0, 0.0), "a goal 2.5 m behind the truck"),
 }
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -60,10 +53,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 def _session(endpoint: str) -> Any:
     import zenoh
 
-    config = zenoh.Config()
-    config.insert_json5("mode", '"client"')
-    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    config.insert_json5("scouting/multicast/enabled", "false")
+    config = client_config(endpoint)
     return zenoh.open(config)
 
 
@@ -72,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for old in (out / "recordings").glob("*.mcap"):
         old.unlink()
-    router = f"tcp/127.0.0.1:{_free_port()}"
+    router = f"tcp/127.0.0.1:{free_port()}"
     up_log = (out / "up.log").open("wb")
     up = subprocess.Popen(
         [

@@ -30,6 +30,7 @@ from types import FrameType
 from typing import IO, Any
 
 from schemas.keys import ALIVE, check_vehicle
+from services.common.zenoh_config import client_config
 
 PR_SET_PDEATHSIG = 1
 
@@ -174,10 +175,7 @@ class Supervisor:
 
         started = time.monotonic()
         expected = {token for child in self.children for token in child.spec.tokens}
-        config = zenoh.Config()
-        config.insert_json5("mode", '"client"')
-        config.insert_json5("connect/endpoints", json.dumps([self.plan.router]))
-        config.insert_json5("scouting/multicast/enabled", "false")
+        config = client_config(self.plan.router)
         session: Any = None
         missing = set(expected)
         try:

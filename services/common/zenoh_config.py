@@ -113,3 +113,17 @@ def settings_from_args(args: argparse.Namespace) -> ZenohSettings:
         scouting=args.scouting,
         root=args.root,
     )
+
+
+def client_config(endpoint: str) -> Any:
+    """A client session's ``zenoh.Config`` for one router endpoint (tools, benchmarks, tests)."""
+    return ZenohSettings(connect=(endpoint,)).build()
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on ``host`` right now (for routers and emulators started by tools and tests)."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind((host, 0))
+        return int(sock.getsockname()[1])

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from schemas import DriveCommand, Goal, Pose2D, now_ns
+from services.common.zenoh_config import client_config, free_port
 from services.plc.registers import DEFAULT_MAP
 from sim.plc.model import PlcModel
 from sim.plc.server import EventLoopThread, PlcServer
@@ -45,14 +46,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fleet-seconds", type=float, default=8.0)
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, round(q / 100 * (len(ordered) - 1)))]
@@ -62,14 +55,11 @@ class Bench:
     def __init__(self, folder: Path) -> None:
         import zenoh
 
-        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.log = (folder / "bench.log").open("ab")
         self.procs: list[subprocess.Popen[bytes]] = []
         self.spawn("router", "--listen", self.endpoint)
-        config = zenoh.Config()
-        config.insert_json5("mode", '"client"')
-        config.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
-        config.insert_json5("scouting/multicast/enabled", "false")
+        config = client_config(self.endpoint)
         end = time.monotonic() + 10
         while True:
             try:
@@ -150,7 +140,7 @@ class Trucks:
         for name in self.names:
             model = PlcModel()
             self._hook(name, model)
-            server = PlcServer(model, listen=("127.0.0.1", _free_port()), loop=self.loop, run_cycle=True)
+            server = PlcServer(model, listen=("127.0.0.1", free_port()), loop=self.loop, run_cycle=True)
             server.start()
             self.servers.append(server)
             bench.spawn("controller", "--vehicle", name, "--connect", bench.endpoint, "--log-level", "WARNING")

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from services.common.zenoh_config import free_port
 from services.localisation.nav200.codec import StreamDecoder, position_reply
 from services.localisation.nav200.driver import DriverConfig, Nav200Driver, SerialSettings
 from services.localisation.nav200.tables import REPLY_FORMATS
@@ -105,7 +106,7 @@ def reconnect_time() -> float:
     from services.common.zenoh_config import ZenohSettings
     from services.localisation.service import LocalisationConfig, LocalisationService
 
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router_config = zenoh.Config()
     router_config.insert_json5("mode", '"router"')
@@ -134,14 +135,6 @@ def reconnect_time() -> float:
         listener.undeclare()
     link.stop()
     return first - back
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _wait(predicate: Any, timeout: float) -> None:

@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import statistics
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from schemas import DriveCommand, now_ns
+from services.common.zenoh_config import client_config, free_port
 from services.plc.link import PlcLink, PlcLinkConfig
 from services.plc.registers import Setpoints
 from sim.plc.model import PlcModel
@@ -37,14 +37,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plc-exchanges", type=int, default=100, help="exchanges timed over the pty")
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def _wait(predicate: Any, timeout: float, what: str) -> None:
     end = time.monotonic() + timeout
     while not predicate():
@@ -55,7 +47,7 @@ def _wait(predicate: Any, timeout: float, what: str) -> None:
 
 def watchdog() -> tuple[float, float, float]:
     model = PlcModel()
-    with PlcServer(model, listen=("127.0.0.1", _free_port())) as server, PlcLink(PlcLinkConfig(server.url)) as link:
+    with PlcServer(model, listen=("127.0.0.1", free_port())) as server, PlcLink(PlcLinkConfig(server.url)) as link:
         heartbeat = 0
         link.write(Setpoints(heartbeat=heartbeat))
         end = time.monotonic() + 4.0
@@ -80,7 +72,7 @@ def watchdog() -> tuple[float, float, float]:
 def sigkill() -> tuple[float, bool]:
     import zenoh
 
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     model = PlcModel()
     procs: list[subprocess.Popen[bytes]] = []
@@ -95,12 +87,9 @@ def sigkill() -> tuple[float, bool]:
 
     try:
         spawn("router", "--listen", endpoint)
-        with PlcServer(model, listen=("127.0.0.1", _free_port())) as server:
+        with PlcServer(model, listen=("127.0.0.1", free_port())) as server:
             service = spawn("plc", "--vehicle", "bench-1", "--port", server.url, "--connect", endpoint)
-            config = zenoh.Config()
-            config.insert_json5("mode", '"client"')
-            config.insert_json5("connect/endpoints", json.dumps([endpoint]))
-            config.insert_json5("scouting/multicast/enabled", "false")
+            config = client_config(endpoint)
             _wait(lambda: _connectable(port), 10, "the router")
             with zenoh.open(config) as session:
                 seq = [0]

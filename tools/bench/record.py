@@ -22,6 +22,7 @@ from pathlib import Path
 from mcap.writer import CompressionType, Writer
 
 from schemas import ActuatorFeedback, ControllerState, DriveCommand, Health, Pose2D, now_ns
+from services.common.zenoh_config import client_config, free_port
 from tools.bench.report import BenchReport, Figure
 from tools.replay.read import ReadReport, read_files
 
@@ -60,7 +61,7 @@ class Stack:
     def __init__(self, folder: Path) -> None:
         import zenoh
 
-        port = _free_port()
+        port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
         self.folder = folder
         self.log = (folder / "bench.log").open("ab")
@@ -70,10 +71,7 @@ class Stack:
             stderr=subprocess.STDOUT,
             start_new_session=True,
         )
-        config = zenoh.Config()
-        config.insert_json5("mode", '"client"')
-        config.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
-        config.insert_json5("scouting/multicast/enabled", "false")
+        config = client_config(self.endpoint)
         deadline = time.monotonic() + 10
         while True:
             try:
@@ -108,14 +106,6 @@ class Stack:
         os.killpg(self.router.pid, signal.SIGTERM)
         self.router.wait(10)
         self.log.close()
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def recorded(out: Path, prefix: str) -> int:

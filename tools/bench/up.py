@@ -12,6 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from services.common.zenoh_config import free_port
 from tools.bench.report import BenchReport, Figure
 
 
@@ -19,22 +20,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--up-runs", type=int, default=3, help="launches timed")
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def launch_once(folder: Path) -> tuple[float, float]:
     """(seconds the launcher reports, seconds from spawning it to that line)."""
     log = folder / "up.log"
     with log.open("wb") as out:
         begin = time.monotonic()
-        proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "up", "--vehicles", "2", "--router",
-                                 f"tcp/127.0.0.1:{_free_port()}", "--logs", str(folder / "logs")], stdout=out,
-                                stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "tools.cli",
+                "up",
+                "--vehicles",
+                "2",
+                "--router",
+                f"tcp/127.0.0.1:{free_port()}",
+                "--logs",
+                str(folder / "logs"),
+            ],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         try:
             while True:
                 text = log.read_text()
@@ -59,7 +66,9 @@ def run(args: argparse.Namespace) -> BenchReport:
             wall.append(b)
     worst = max(wall)
     report.figures["up_to_all_tokens_2_trucks"] = Figure(worst, "s", target="<= 5 s", met=worst <= 5.0)
-    report.notes.append(f"{args.up_runs} launches; from spawning `forkfleet up` to its 'fleet up' line: "
-                        f"{', '.join(f'{w:.2f}' for w in wall)} s (the launcher's own count: "
-                        f"{', '.join(f'{r:.1f}' for r in reported)} s)")
+    report.notes.append(
+        f"{args.up_runs} launches; from spawning `forkfleet up` to its 'fleet up' line: "
+        f"{', '.join(f'{w:.2f}' for w in wall)} s (the launcher's own count: "
+        f"{', '.join(f'{r:.1f}' for r in reported)} s)"
+    )
     return report
