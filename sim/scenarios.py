@@ -5,8 +5,6 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import numpy as np
-
 from services.controller.params import ControlParams, gain_set
 from sim.closed_loop import Pose, Scenario
 from sim.disturbances import (
@@ -106,11 +104,3 @@ def scenario(name: str) -> Scenario:
         return SCENARIOS[name]
     except KeyError:
         raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
-
-
-def ring_size(s: Scenario) -> int:
-    return len(s.starts) if s.starts else 1
-
-
-def as_array(poses: tuple[Pose, ...]) -> np.ndarray:
-    return np.asarray(poses, dtype=float)

@@ -173,8 +173,13 @@ def test_paper_writes_figures_metrics_and_claims(capsys: pytest.CaptureFixture[s
         "paper-experiment/hybrid",
         "ring/global",
         "ring/hybrid",
+        "ring/robust",
     }
     assert data["montecarlo"]["ring/hybrid"]["runs"] == 864
+    ring = data["montecarlo"]
+    assert (
+        ring["ring/robust"]["success_rate"] > ring["ring/hybrid"]["success_rate"] > ring["ring/global"]["success_rate"]
+    )
     text = (tmp_path / "paper.md").read_text()
     assert "| paper's claim" in text and "ring" in text
 

@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 from mcap.reader import make_reader
 
-from schemas import Pose2D, now_ns
+from schemas import Pose2D
 from services.recorder.writer import INVALID_FLAG, RecordingWriter, stamp_of
 from tests.conftest import Process, free_port, wait_for
 from tools import cli
@@ -327,6 +327,6 @@ def test_replay_and_report_argument_errors(capsys: pytest.CaptureFixture[str], t
     assert cli.main(["replay", str(tmp_path / "none.mcap"), "--save", str(tmp_path / "x.rrd")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert cli.main(["report", str(tmp_path / "none.mcap")]) == 2
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as info:
         cli.main(["replay", str(tmp_path / "none.mcap")])
-    assert now_ns() > 0
+    assert info.value.code == 2 and "one of the arguments --save --connect --serve-web" in capsys.readouterr().err

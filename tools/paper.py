@@ -21,6 +21,7 @@ from tools.args import positive_int
 from tools.montecarlo import summarize
 
 CONTROLLERS = ("global", "hybrid")
+RING_CONTROLLERS = (*CONTROLLERS, "robust")
 
 
 def with_controller(s: Scenario, controller: str) -> Scenario:
@@ -70,7 +71,7 @@ def collect(runs: int, seed: int) -> dict[str, Any]:
     single = {name: {c: pairs[name][c].summary() for c in CONTROLLERS} for name in names}
     batches: dict[str, Any] = {}
     for name, n in (("paper-sim-random", runs), ("paper-experiment", runs), ("ring", 0)):
-        for c in CONTROLLERS:
+        for c in RING_CONTROLLERS if name == "ring" else CONTROLLERS:
             s = with_controller(scenario(name), c)
             count = n or len(s.starts)
             started = time.perf_counter()
@@ -177,7 +178,7 @@ def write_markdown(data: dict[str, Any], path: Path, figures: list[str]) -> None
         "time to goal p50 / p90 [s] |",
         "|---|---|---|---|---|---|",
     ]
-    for c in CONTROLLERS:
+    for c in RING_CONTROLLERS:
         r = mc[f"ring/{c}"]
         f = r["failures"]
         ttg = r["time_to_goal"] or {}
@@ -189,8 +190,9 @@ def write_markdown(data: dict[str, Any], path: Path, figures: list[str]) -> None
         "",
         "Where it fails: the drive law v = k_v ρ cos α vanishes when the goal is abeam (α = ±π/2) and the "
         "position converges long before the heading, so the truck comes to rest with a heading error; a goal "
-        "behind the truck makes the law steer to the stop instead of reversing. The next issue's `robust` mode "
-        "addresses these.",
+        "behind the truck makes the law steer to the stop instead of reversing. The `robust` mode (beyond the "
+        "paper, in progress) chooses the direction of travel per goal, so it reverses onto goals behind; the abeam "
+        "stall and the heading left at rest are still open.",
         "",
         "## Figures",
         "",

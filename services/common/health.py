@@ -57,6 +57,12 @@ class HealthTracker:
             total = self.rejected[reason]
         log.warning("%s: rejected input (%s, %d so far): %s", self.service, reason, total, detail[:200])
 
+    def replace_counters(self, counters: dict[str, int]) -> None:
+        """Swap in a fresh set of service counters (the recorder recomputes its totals)."""
+        with self._lock:
+            self.counters.clear()
+            self.counters.update({name[:64]: value for name, value in counters.items()})
+
     def message(self) -> Health:
         with self._lock:
             return Health(

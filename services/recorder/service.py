@@ -166,11 +166,10 @@ class Recorder:
             agg.written += counts.written
             agg.dropped += counts.dropped
             agg.invalid += counts.invalid
-        with health._lock:
-            health.counters.clear()
-            health.counters["files"] = len(self.files)
-            for name in ("received", "written", "dropped", "invalid"):
-                health.counters[name] = sum(getattr(c, name) for _, c in totals)
-            for kind, agg in sorted(by_kind.items())[:12]:
-                health.counters[f"written:{kind}"[:64]] = agg.written
-                health.counters[f"dropped:{kind}"[:64]] = agg.dropped
+        counters = {"files": len(self.files)}
+        for name in ("received", "written", "dropped", "invalid"):
+            counters[name] = sum(getattr(c, name) for _, c in totals)
+        for kind, agg in sorted(by_kind.items())[:12]:
+            counters[f"written:{kind}"] = agg.written
+            counters[f"dropped:{kind}"] = agg.dropped
+        health.replace_counters(counters)

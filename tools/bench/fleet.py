@@ -1,14 +1,14 @@
-"""``forkfleet bench fleet``: see ``tools.bench.latency``."""
+"""``forkfleet bench fleet``: the most trucks at 10 Hz; see ``tools.bench.latency`` (which registers its flags)."""
 
 from __future__ import annotations
 
-from tools.bench.latency import add_arguments as _latency_arguments
+import argparse
+
 from tools.bench.latency import run_fleet as run
 
 
-def add_arguments(parser: object) -> None:
-    """The fleet flags are registered with the latency benchmark's."""
-    del parser
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The fleet flags (``--fleet-sizes``, ``--fleet-seconds``) are registered by the latency benchmark."""
 
 
-__all__ = ["_latency_arguments", "add_arguments", "run"]
+__all__ = ["add_arguments", "run"]

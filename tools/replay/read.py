@@ -15,7 +15,7 @@ from typing import IO, Any
 
 import zstandard
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 
 from services.recorder.writer import INVALID_FLAG
@@ -72,8 +72,6 @@ def read_stream(stream: IO[bytes], report: ReadReport, name: str, size: int | No
                 yield Record(channel.topic, record.log_time, record.publish_time, record.data)
             elif isinstance(record, Metadata):
                 report.metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, Schema):
-                pass
             position = stream.tell() if stream.seekable() else position
         complete = True
     except (McapError, EOFError, ValueError, OSError, KeyError, struct.error, zstandard.ZstdError):
