@@ -232,3 +232,39 @@ def test_operator_argument_errors(capsys: pytest.CaptureFixture[str], argv: list
     with pytest.raises(SystemExit) as info:
         cli.main(argv)
     assert info.value.code == 2 and message in capsys.readouterr().err
+
+
+def _children(marker: str) -> list[int]:
+    """PIDs of processes whose command line contains ``marker`` (the test's unique router endpoint)."""
+    found = subprocess.run(["pgrep", "-f", marker], capture_output=True, text=True, check=False).stdout.split()
+    return [int(pid) for pid in found]
+
+
+@pytest.mark.timeout(120)
+def test_up_restarts_a_crashed_process_and_leaves_no_orphans(
+    tmp_path: Path, spawn: Callable[..., Process], capsys: pytest.CaptureFixture[str]
+) -> None:
+    import os
+    import signal
+
+    router = f"tcp/127.0.0.1:{free_port()}"
+    up = spawn("up", "--vehicles", "1", "--router", router, "--logs", str(tmp_path / "logs"))
+    up.wait_output("fleet up in", timeout=60)
+    assert cli.main(["check", "fleet/forklift-1/alive/controller", "--connect", router]) == 0
+    assert cli.main(["check", "fleet/forklift-9/alive/controller", "--connect", router, "--timeout", "0.5"]) == 1
+    assert "not alive: fleet/forklift-9/alive/controller" in capsys.readouterr().err
+    victim = [pid for pid in _children(router) if "controller" in Path(f"/proc/{pid}/cmdline").read_text()]
+    assert len(victim) == 1
+    os.kill(victim[0], signal.SIGKILL)
+    up.wait_output("controller-forklift-1 exited", timeout=10)
+    up.wait_output("controller-forklift-1 restarted", timeout=15)
+    wait_for(
+        lambda: cli.main(["check", "fleet/forklift-1/alive/controller", "--connect", router]) == 0,
+        20,
+        "the restarted controller's token",
+    )
+    assert (tmp_path / "logs" / "controller-forklift-1.log").stat().st_size > 0
+    before = _children(router)
+    assert len(before) >= 6  # router, sim, localisation, controller, plc, dispatcher
+    assert up.stop(signal.SIGTERM) == 0
+    wait_for(lambda: _children(router) == [], 10, "every child of forkfleet up to exit")

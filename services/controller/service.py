@@ -57,6 +57,19 @@ class ControllerService:
         rt.subscribe(ESTOP, self.on_estop)
         rt.declare(rt.session.declare_queryable(rt.key(GOAL), self.on_goal_query))
         rt.declare(rt.session.declare_queryable(rt.key(GOAL_CANCEL), self.on_cancel_query))
+        g = self.config.gains
+        log.info(
+            "%s: controller ready (%s; k_v %g, k_α %g, k_φ %g, k_θ %g, ε_p %g m, ε_θe %g rad); goals on %s",
+            self.config.vehicle,
+            self.config.controller,
+            g.k_v,
+            g.k_alpha,
+            g.k_phi,
+            g.k_theta,
+            g.eps_p,
+            g.eps_theta,
+            rt.key(GOAL),
+        )
         while not rt.stop_event.wait(WATCH_PERIOD):
             self.watch()
 

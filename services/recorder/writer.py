@@ -50,6 +50,7 @@ class RecordingWriter:
     bytes_written: int = 0
     _schemas: dict[str, int] = field(default_factory=dict)
     _channels: dict[tuple[str, bool], int] = field(default_factory=dict)
+    _models: dict[str, type[Message] | None] = field(default_factory=dict)
     _sequence: int = 0
 
     def __post_init__(self) -> None:
@@ -81,8 +82,10 @@ class RecordingWriter:
     def write(self, key: str, payload: bytes, log_time: int) -> bool:
         """Write one sample; returns False when it failed its schema (it is written all the same)."""
         counts = self.counts.setdefault(key, TopicCounts())
-        found = match_key(key, self.root)
-        model = found.spec.model if found is not None else None
+        if key not in self._models:
+            found = match_key(key, self.root)
+            self._models[key] = found.spec.model if found is not None else None
+        model = self._models[key]
         valid = True
         if self.validate and model is not None:
             try:
