@@ -91,6 +91,16 @@ def test_the_compose_services_drive_a_goal_as_local_processes(
         return {str(r.ok.key_expr) for r in zsession.liveliness().get("fleet/*/alive/*", timeout=1.0) if r.ok}
 
     wait_for(lambda: expected <= alive(), 60, "every compose service's liveliness token")
+
+    def dispatcher_ready() -> bool:
+        code = cli.main(["status", "--json", "--connect", router])
+        out = capsys.readouterr().out
+        return (
+            code == 0
+            and sum(len(v["services"]) == 3 and v["pose"] is not None for v in json.loads(out)["vehicles"]) == 2
+        )
+
+    wait_for(dispatcher_ready, 20, "the dispatcher to see both trucks")
     capsys.readouterr()
     code = cli.main(
         [

@@ -7,7 +7,8 @@ Examples::
     forkfleet up --config site.json --logs /var/log/forkfleet
 
 Starts a Zenoh router, the simulator, per truck the localisation, controller and plc services, the dispatcher
-and (with ``--record``) the recorder; waits until every liveliness token is up and says so; restarts a process
+and (with ``--record``) the recorder; waits until every liveliness token is up and the dispatcher sees every
+truck with a pose, and says so; restarts a process
 that dies, with backoff; stops everything on Ctrl-C or SIGTERM. Each process logs to its own file.
 """
 
@@ -193,13 +194,29 @@ class Supervisor:
                     if r.ok
                 }
                 missing = expected - alive
-                if not missing:
+                if not missing and self._dispatcher_sees_fleet(session):
                     return time.monotonic() - started
                 time.sleep(0.1)
         finally:
             if session is not None:
                 session.close()
         raise RuntimeError(f"not up after {timeout:g} s: {', '.join(sorted(missing))}")
+
+    def _dispatcher_sees_fleet(self, session: Any) -> bool:
+        """True once the dispatcher reports every truck online with a pose (so goals can be sent at once)."""
+        from schemas import FleetStatus, MessageRejected, decode
+        from schemas.keys import DISPATCH_STATUS
+
+        for reply in session.get(DISPATCH_STATUS.key("_", root=self.plan.root), timeout=1.0):
+            if reply.ok is None:
+                continue
+            try:
+                fleet = decode(FleetStatus, reply.ok.payload.to_bytes())
+            except MessageRejected:
+                return False
+            ready = {v.vehicle for v in fleet.vehicles if len(v.services) == 3 and v.pose is not None}
+            return set(self.plan.vehicles) <= ready
+        return False
 
     def stop(self) -> None:
         for child in reversed(self.children):

@@ -1,5 +1,5 @@
-"""The recorder service: subscribes ``<root>/**``, queues samples from the Zenoh callback (never blocking), and
-one writer thread writes them to MCAP, flushing at least every second and rotating by size and duration.
+"""The recorder service: subscribes ``<root>/**`` into a Zenoh FIFO channel, and one writer thread takes the
+samples in batches and writes them to MCAP, flushing at least every second and rotating by size and duration.
 """
 
 from __future__ import annotations
@@ -7,7 +7,6 @@ from __future__ import annotations
 import datetime as dt
 import logging
 import platform
-import queue
 import threading
 import time
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ class RecorderConfig:
     """Seconds per file before a new one is started."""
     flush_period: float = 1.0
     queue_size: int = 200_000
+    """Samples the Zenoh channel holds before it pushes back on the network."""
     prefix: str = "fleet"
 
 
@@ -50,7 +50,7 @@ class Recorder:
     def __init__(self, config: RecorderConfig, runtime: ServiceRuntime) -> None:
         self.config = config
         self.runtime = runtime
-        self.queue: queue.Queue[tuple[str, bytes, int]] = queue.Queue(maxsize=config.queue_size)
+        self.subscriber: Any = None
         self.totals: dict[str, TopicCounts] = {}
         self.files: list[Path] = []
         self._file: IO[bytes] | None = None
@@ -58,17 +58,11 @@ class Recorder:
         self._opened = 0.0
         self._lock = threading.Lock()
 
-    # -- the bus side: never blocks --------------------------------------------------------------------------
-    def on_sample(self, sample: Any) -> None:
-        key = str(sample.key_expr)
-        with self._lock:
-            counts = self.totals.setdefault(key, TopicCounts())
-            counts.received += 1
-        try:
-            self.queue.put_nowait((key, sample.payload.to_bytes(), now_ns()))
-        except queue.Full:
-            with self._lock:
-                counts.dropped += 1
+    # -- the bus side ----------------------------------------------------------------------------------------
+    # Samples wait in a Zenoh FIFO channel (filled by Zenoh's own threads, no Python per sample) and the writer
+    # thread takes them in batches: the recorder keeps up with far more traffic than a Python callback would.
+    # log_time is the time a sample is taken from the channel, within milliseconds of its arrival while the
+    # recorder keeps up.
 
     # -- files -----------------------------------------------------------------------------------------------
     def _open(self) -> None:
@@ -117,42 +111,52 @@ class Recorder:
 
     # -- the writer thread -----------------------------------------------------------------------------------
     def run(self) -> None:
+        import zenoh
+
         rt = self.runtime
-        rt.declare(rt.session.declare_subscriber(f"{rt.root}/{self.config.keys}", self.on_sample))
+        self.subscriber = rt.declare(
+            rt.session.declare_subscriber(
+                f"{rt.root}/{self.config.keys}", zenoh.handlers.FifoChannel(self.config.queue_size)
+            )
+        )
         self._open()
         last_flush = time.monotonic()
         try:
             while not rt.stop_event.is_set():
-                self._drain(timeout=0.05)
+                if not self._drain():
+                    time.sleep(0.002)
                 if time.monotonic() - last_flush >= self.config.flush_period:
                     assert self._writer is not None
                     self._writer.flush()
                     last_flush = time.monotonic()
                     self._rotate_if_due()
                     self._report()
-            self._drain(timeout=0.0)
+            while self._drain():
+                pass
         finally:
             self._close()
             self._report()
 
-    def _drain(self, timeout: float) -> None:
-        try:
-            first = self.queue.get(timeout=timeout) if timeout > 0 else self.queue.get_nowait()
-        except queue.Empty:
-            return
-        batch = [first]
-        while len(batch) < 10_000:
-            try:
-                batch.append(self.queue.get_nowait())
-            except queue.Empty:
-                break
+    def _drain(self, batch: int = 5_000) -> int:
+        """Write what the channel holds (up to ``batch`` samples); returns how many were written."""
         assert self._writer is not None
-        for key, payload, log_time in batch:
-            valid = self._writer.write(key, payload, log_time)
-            with self._lock:
-                counts = self.totals.setdefault(key, TopicCounts())
-                counts.written += 1
-                counts.invalid += 0 if valid else 1
+        written = 0
+        totals = self.totals
+        while written < batch:
+            sample = self.subscriber.try_recv()
+            if sample is None:
+                break
+            key = str(sample.key_expr)
+            valid = self._writer.write(key, sample.payload.to_bytes(), now_ns())
+            counts = totals.get(key)
+            if counts is None:
+                with self._lock:
+                    counts = totals.setdefault(key, TopicCounts())
+            counts.received += 1
+            counts.written += 1
+            counts.invalid += 0 if valid else 1
+            written += 1
+        return written
 
     def _report(self) -> None:
         health = self.runtime.health

@@ -112,7 +112,8 @@ def recorded(out: Path, prefix: str) -> int:
     return sum(1 for r in read_files(sorted(out.glob("*.mcap")), ReadReport()) if r.topic.startswith(prefix))
 
 
-def rate_step(stack: Stack, rate: int, count: int, folder: Path) -> tuple[int, int]:
+def rate_step(stack: Stack, rate: int, count: int, folder: Path) -> tuple[int, int, float]:
+    """Publish ``count`` messages paced at ``rate``; returns (sent, recorded, achieved rate)."""
     out = folder / f"rate-{rate}"
     stack.start_recorder(out)
     publisher = stack.session.declare_publisher("fleet/bench-1/pose")
@@ -125,10 +126,11 @@ def rate_step(stack: Stack, rate: int, count: int, folder: Path) -> tuple[int, i
         delay = begin + (i + batch) / rate - time.perf_counter()
         if delay > 0:
             time.sleep(delay)
+    achieved = count / (time.perf_counter() - begin)
     publisher.undeclare()
     time.sleep(1.0)
     stack.stop_recorder()
-    return count, recorded(out, "fleet/bench-1/pose")
+    return count, recorded(out, "fleet/bench-1/pose"), achieved
 
 
 def fleet_load(stack: Stack, trucks: int, seconds: float, folder: Path) -> tuple[int, int]:
@@ -197,14 +199,16 @@ def run(args: argparse.Namespace) -> BenchReport:
         raw = raw_writer_rate(args.record_messages, folder)
         stack = Stack(folder)
         try:
-            best = 0
+            best = 0.0
             steps: list[str] = []
             for rate in RATES:
-                sent, got = rate_step(stack, rate, max(args.record_messages, int(rate * STEP_SECONDS)), folder)
-                steps.append(f"{rate}/s: {got}/{sent}")
+                sent, got, achieved = rate_step(
+                    stack, rate, max(args.record_messages, int(rate * STEP_SECONDS)), folder
+                )
+                steps.append(f"{rate}/s asked, {achieved:.0f}/s sent: {got}/{sent}")
                 if got != sent:
                     break
-                best = rate
+                best = max(best, achieved)
             report.figures["recorder_zero_loss_rate"] = Figure(
                 float(best),
                 "msg/s",
