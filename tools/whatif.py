@@ -34,6 +34,8 @@ from tools.analysis import GoalRun, Recording, Series, load
 
 PERIOD = 0.1
 SUCCESS_DWELL = 1.0
+SMOOTHING = 10
+"""Control steps averaged in the input-disturbance estimate."""
 
 
 def residuals(rec: Recording, run: GoalRun, steps: int) -> NoiseDraw:
@@ -84,7 +86,12 @@ def _disturbance(truth: Series, feedback: Series, times: np.ndarray, wheelbase: 
         v_true = forward / max(0.05, math.cos(delta_wheel))
         sin_delta = max(-1.0, min(1.0, -dtheta / PERIOD * wheelbase / v_true)) if abs(v_true) > 0.05 else 0.0
         out[k] = (v_true - v_wheel, float(np.clip(math.asin(sin_delta) - delta_wheel, -0.05, 0.05)))
-    out[:, 0] = np.clip(out[:, 0], -0.05, 0.05)
+    # Differentiating 10 Hz poses is noisy: keep the slow part (1 s moving average) and drop what is below the
+    # resolution of the estimate, so re-simulation gets the recorded bias, not the differentiation noise.
+    kernel = np.ones(SMOOTHING) / SMOOTHING
+    for column, floor in ((0, 0.01), (1, 0.005)):
+        smooth = np.convolve(out[:, column], kernel, mode="same")
+        out[:, column] = np.where(np.abs(smooth) < floor, 0.0, np.clip(smooth, -0.05, 0.05))
     return out
 
 

@@ -18,25 +18,12 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 from schemas.keys import check_vehicle
-from tools.replay.read import ReadReport, Record, read_files
+from tools.replay.fast import read_grouped
+from tools.replay.read import ReadReport
 from tools.replay.rerun_out import blueprint, collect, send
-
-
-def windowed(records: Iterator[Record], start: float | None, end: float | None) -> Iterator[Record]:
-    first: int | None = None
-    for record in records:
-        if first is None:
-            first = record.log_time
-        t = (record.log_time - first) / 1e9
-        if start is not None and t < start:
-            continue
-        if end is not None and t > end:
-            continue
-        yield record
 
 
 def convert(
@@ -49,7 +36,7 @@ def convert(
 ) -> tuple[ReadReport, int]:
     """Read, collect and send; returns the read report and the number of rows sent."""
     report = ReadReport()
-    collected = collect(windowed(read_files(paths, report), start, end), root=root, vehicle=vehicle)
+    collected = collect(read_grouped(paths, report, vehicle, root), root=root, start=start, end=end)
     rows = send(collected, recording)
     return report, rows
 

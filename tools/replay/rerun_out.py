@@ -8,15 +8,16 @@ measured), ρ, α, φ, θ_e, V_g, V_l; mode switches and goal events as text log
 
 from __future__ import annotations
 
+import json
 from collections import defaultdict
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from schemas.keys import KeyMatch, match_key
-from tools.replay.read import Record, decode_json
+from schemas.keys import match_key
+from tools.replay.fast import Groups, TopicGroup
+from tools.replay.read import decode_json
 
 ARROW = 0.6
 """Heading arrow length, m."""
@@ -43,74 +44,8 @@ class Collected:
     goals: dict[str, Columns] = field(default_factory=lambda: defaultdict(Columns))
     vehicles: set[str] = field(default_factory=set)
     wheelbase: float = 1.2
-    last_delta: dict[str, float] = field(default_factory=dict)
-    _keys: dict[str, KeyMatch | None] = field(default_factory=dict)
 
-    def add(self, record: Record, root: str = "fleet") -> None:
-        topic = record.topic
-        if topic not in self._keys:
-            self._keys[topic] = match_key(topic, root)
-        found = self._keys[topic]
-        if found is None:
-            return
-        data = decode_json(record.data)
-        if data is None:
-            return
-        name, vehicle = found.spec.name, found.vehicle
-        if vehicle != "_":
-            self.vehicles.add(vehicle)
-        base = f"/{root}/{vehicle}"
-        stamp = int(data.get("stamp", record.publish_time))
-        if name in ("pose", "truth"):
-            col = self.columns[f"{base}/{name}"]
-            col.values["xy"].append((data["x"], data["y"]))
-            col.values["theta"].append(data["theta"])
-            if name == "pose":
-                col.values["delta"].append(self.last_delta.get(vehicle, 0.0))
-        elif name in SCALARS:
-            for field_name in SCALARS[name]:
-                if field_name in data:
-                    sub = self.columns[f"{base}/{name}/{field_name}"]
-                    sub.log_time.append(record.log_time)
-                    sub.stamp.append(stamp)
-                    sub.values["scalar"].append(float(data[field_name]))
-            if name == "feedback":
-                self.last_delta[vehicle] = float(data.get("delta", 0.0))
-            if name == "state" and data.get("reason"):
-                self._event(base, record.log_time, stamp, f"mode {data.get('mode')}: {data['reason']}", "INFO")
-            return
-        elif name == "goal_status":
-            text = f"goal {data.get('goal_id')} {data.get('state')}"
-            if data.get("reason"):
-                text += f": {data['reason']}"
-            if data.get("error_position") is not None:
-                text += f" (error {data['error_position']:.3f} m, {data.get('error_heading') or 0.0:+.4f} rad)"
-            level = {"aborted": "WARN", "canceled": "WARN", "succeeded": "INFO"}.get(data.get("state", ""), "DEBUG")
-            self._event(base, record.log_time, stamp, text, level)
-            if data.get("goal_x") is not None and data.get("state") in ("active", "accepted"):
-                goal = self.goals[f"{base}/goal"]
-                goal.log_time.append(record.log_time)
-                goal.stamp.append(stamp)
-                goal.values["xy"].append((data["goal_x"], data["goal_y"]))
-                goal.values["theta"].append(data["goal_theta"])
-                goal.values["radius"].append(data.get("tolerance_position") or 0.05)
-            return
-        elif name == "estop":
-            self._event(
-                base,
-                record.log_time,
-                stamp,
-                f"e-stop {'engaged' if data.get('engaged') else 'released'} "
-                f"by {data.get('source')}: {data.get('reason', '')}",
-                "WARN",
-            )
-            return
-        else:
-            return
-        col.log_time.append(record.log_time)
-        col.stamp.append(stamp)
-
-    def _event(self, base: str, log_time: int, stamp: int, text: str, level: str) -> None:
+    def event(self, base: str, log_time: int, stamp: int, text: str, level: str) -> None:
         events = self.events[f"{base}/events"]
         events.log_time.append(log_time)
         events.stamp.append(stamp)
@@ -118,22 +53,105 @@ class Collected:
         events.values["level"].append(level)
 
 
-def collect(
-    records: Iterable[Record],
-    root: str = "fleet",
-    vehicle: str | None = None,
-    start: int | None = None,
-    end: int | None = None,
-) -> Collected:
+def parse_all(payloads: list[bytes]) -> list[dict[str, Any] | None]:
+    """Every payload as a JSON object, in one parse when they all are (``None`` for those that are not)."""
+    try:
+        rows = json.loads(b"[" + b",".join(payloads) + b"]")
+        if len(rows) == len(payloads) and all(isinstance(r, dict) for r in rows):
+            return rows  # type: ignore[no-any-return]
+    except ValueError:
+        pass
+    return [decode_json(p) for p in payloads]
+
+
+def _window(group: TopicGroup, first: int, start: float | None, end: float | None) -> list[int] | None:
+    if start is None and end is None:
+        return None
+    lo = first + int((start or 0.0) * 1e9)
+    hi = first + int(end * 1e9) if end is not None else None
+    return [i for i, t in enumerate(group.log_time) if t >= lo and (hi is None or t <= hi)]
+
+
+def collect(groups: Groups, root: str = "fleet", start: float | None = None, end: float | None = None) -> Collected:
+    """Columns, goals and events from messages grouped by topic (``tools.replay.fast``)."""
     out = Collected()
-    prefix = f"{root}/{vehicle}/" if vehicle else None
-    for record in records:
-        if prefix is not None and not record.topic.startswith(prefix):
+    first = min((g.log_time[0] for g in groups.values() if g.log_time), default=0)
+    parsed: list[tuple[str, str, str, list[int], list[int], list[dict[str, Any] | None]]] = []
+    for topic, group in groups.items():
+        found = match_key(topic, root)
+        if found is None or not group.data:
             continue
-        if (start is not None and record.log_time < start) or (end is not None and record.log_time > end):
+        keep = _window(group, first, start, end)
+        log_time = group.log_time if keep is None else [group.log_time[i] for i in keep]
+        publish = group.publish_time if keep is None else [group.publish_time[i] for i in keep]
+        data = group.data if keep is None else [group.data[i] for i in keep]
+        if found.vehicle != "_":
+            out.vehicles.add(found.vehicle)
+        parsed.append((found.spec.name, found.vehicle, f"/{root}/{found.vehicle}", log_time, publish, parse_all(data)))
+    steering: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name, vehicle, _, log_time, _, rows in parsed:
+        if name == "feedback":
+            ok = [(t, r["delta"]) for t, r in zip(log_time, rows, strict=True) if r and "delta" in r]
+            if ok:
+                steering[vehicle] = (np.array([t for t, _ in ok]), np.array([d for _, d in ok], dtype=float))
+    for name, vehicle, base, log_time, publish, rows in parsed:
+        good = [(t, p, r) for t, p, r in zip(log_time, publish, rows, strict=True) if r is not None]
+        if not good:
             continue
-        out.add(record, root)
+        times = [t for t, _, _ in good]
+        stamps = [int(r.get("stamp", p)) for _, p, r in good]
+        if name in ("pose", "truth"):
+            col = out.columns[f"{base}/{name}"]
+            col.log_time, col.stamp = times, stamps
+            col.values["xy"] = [(r["x"], r["y"]) for _, _, r in good]
+            col.values["theta"] = [r["theta"] for _, _, r in good]
+            if name == "pose" and vehicle in steering:
+                t_fb, delta = steering[vehicle]
+                index = np.clip(np.searchsorted(t_fb, np.asarray(times), side="right") - 1, 0, len(delta) - 1)
+                col.values["delta"] = list(delta[index])
+        elif name in SCALARS:
+            for field_name in SCALARS[name]:
+                sub = out.columns[f"{base}/{name}/{field_name}"]
+                for (t, _, r), stamp in zip(good, stamps, strict=True):
+                    if field_name in r:
+                        sub.log_time.append(t)
+                        sub.stamp.append(stamp)
+                        sub.values["scalar"].append(float(r[field_name]))
+            if name == "state":
+                for (t, _, r), stamp in zip(good, stamps, strict=True):
+                    if r.get("reason"):
+                        out.event(base, t, stamp, f"mode {r.get('mode')}: {r['reason']}", "INFO")
+        elif name == "goal_status":
+            for (t, _, r), stamp in zip(good, stamps, strict=True):
+                _goal_event(out, base, t, stamp, r)
+        elif name == "estop":
+            for (t, _, r), stamp in zip(good, stamps, strict=True):
+                out.event(
+                    base,
+                    t,
+                    stamp,
+                    f"e-stop {'engaged' if r.get('engaged') else 'released'} by "
+                    f"{r.get('source')}: {r.get('reason', '')}",
+                    "WARN",
+                )
     return out
+
+
+def _goal_event(out: Collected, base: str, log_time: int, stamp: int, data: dict[str, Any]) -> None:
+    text = f"goal {data.get('goal_id')} {data.get('state')}"
+    if data.get("reason"):
+        text += f": {data['reason']}"
+    if data.get("error_position") is not None:
+        text += f" (error {data['error_position']:.3f} m, {data.get('error_heading') or 0.0:+.4f} rad)"
+    level = {"aborted": "WARN", "canceled": "WARN", "succeeded": "INFO"}.get(data.get("state", ""), "DEBUG")
+    out.event(base, log_time, stamp, text, level)
+    if data.get("goal_x") is not None and data.get("state") in ("active", "accepted"):
+        goal = out.goals[f"{base}/goal"]
+        goal.log_time.append(log_time)
+        goal.stamp.append(stamp)
+        goal.values["xy"].append((data["goal_x"], data["goal_y"]))
+        goal.values["theta"].append(data["goal_theta"])
+        goal.values["radius"].append(data.get("tolerance_position") or 0.05)
 
 
 def blueprint(root: str = "fleet") -> Any:

@@ -1,0 +1,142 @@
+"""A fast path for replay: MCAP messages grouped by topic, read straight out of the decompressed chunks.
+
+The mcap library builds one ``Message`` object per record; a conversion only needs (topic, times, payload), so
+here each chunk is decompressed once and its message records are sliced with ``struct.unpack_from``. Channel and
+schema records inside chunks, and everything outside them, still go through the mcap library. Truncation is
+handled as in ``read``: everything before the cut is kept and the loss reported.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Message, Metadata
+from mcap.stream_reader import StreamReader
+
+from services.recorder.writer import INVALID_FLAG
+from tools.replay.read import ReadReport
+
+_HEADER = struct.Struct("<BQ")
+_MESSAGE = struct.Struct("<HIQQ")
+
+
+@dataclass
+class TopicGroup:
+    log_time: list[int] = field(default_factory=list)
+    publish_time: list[int] = field(default_factory=list)
+    data: list[bytes] = field(default_factory=list)
+
+
+Groups = dict[str, TopicGroup]
+
+
+@dataclass
+class _State:
+    channels: dict[int, Channel] = field(default_factory=dict)
+    keep: dict[int, TopicGroup | None] = field(default_factory=dict)
+    prefix: str | None = None
+
+
+def _add_channel(state: _State, groups: Groups, channel: Channel) -> None:
+    state.channels[channel.id] = channel
+    flagged = channel.metadata.get(INVALID_FLAG) == "true"
+    wanted = not flagged and (state.prefix is None or channel.topic.startswith(state.prefix))
+    state.keep[channel.id] = groups.setdefault(channel.topic, TopicGroup()) if wanted else None
+
+
+def _chunk(state: _State, groups: Groups, chunk: Chunk, report: ReadReport) -> None:
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:  # lz4 and anything else: let the library decode the records
+        from mcap.stream_reader import breakup_chunk
+
+        for record in breakup_chunk(chunk):
+            if isinstance(record, Channel):
+                _add_channel(state, groups, record)
+            elif isinstance(record, Message):
+                _message(state, report, record.channel_id, record.log_time, record.publish_time, record.data)
+        return
+    offset, end = 0, len(data)
+    unpack_header, unpack_message = _HEADER.unpack_from, _MESSAGE.unpack_from
+    keep = state.keep
+    while offset < end:
+        opcode, length = unpack_header(data, offset)
+        body = offset + 9
+        offset = body + length
+        if opcode == Opcode.MESSAGE:
+            channel_id, _, log_time, publish_time = unpack_message(data, body)
+            group = keep.get(channel_id)
+            if group is None:
+                report.invalid += channel_id in keep
+                continue
+            group.log_time.append(log_time)
+            group.publish_time.append(publish_time)
+            group.data.append(data[body + 22 : offset])
+            report.messages += 1
+        elif opcode == Opcode.CHANNEL:
+            from io import BytesIO
+
+            _add_channel(state, groups, Channel.read(ReadDataStream(BytesIO(data[body:offset]))))
+
+
+def _message(state: _State, report: ReadReport, channel_id: int, log_time: int, publish_time: int, data: bytes) -> None:
+    group = state.keep.get(channel_id)
+    if group is None:
+        report.invalid += channel_id in state.keep
+        return
+    group.log_time.append(log_time)
+    group.publish_time.append(publish_time)
+    group.data.append(data)
+    report.messages += 1
+
+
+def read_stream_grouped(
+    stream: IO[bytes],
+    groups: Groups,
+    report: ReadReport,
+    name: str,
+    size: int | None = None,
+    vehicle: str | None = None,
+    root: str = "fleet",
+) -> None:
+    state = _State(prefix=f"{root}/{vehicle}/" if vehicle else None)
+    reader = StreamReader(stream, emit_chunks=True, record_size_limit=1 << 30)
+    position = 0
+    try:
+        for record in reader.records:
+            if isinstance(record, Chunk):
+                _chunk(state, groups, record, report)
+            elif isinstance(record, Channel):
+                _add_channel(state, groups, record)
+            elif isinstance(record, Message):
+                _message(state, report, record.channel_id, record.log_time, record.publish_time, record.data)
+            elif isinstance(record, Metadata):
+                report.metadata[record.name] = dict(record.metadata)
+            position = stream.tell() if stream.seekable() else position
+        return
+    except (McapError, EOFError, ValueError, OSError, KeyError, struct.error, zstandard.ZstdError):
+        pass  # a truncated tail: everything before it is in ``groups``
+    report.truncated.append(name)
+    if size is not None:
+        report.lost_bytes += max(0, size - position)
+
+
+def read_grouped(paths: Iterable[Path], report: ReadReport, vehicle: str | None = None, root: str = "fleet") -> Groups:
+    """Every part (ordered by name), messages grouped by topic in file order."""
+    groups: Groups = {}
+    for path in sorted(paths):
+        report.files.append(str(path))
+        with path.open("rb") as stream:
+            read_stream_grouped(stream, groups, report, str(path), os.path.getsize(path), vehicle, root)
+    return groups
