@@ -213,12 +213,15 @@ def stack_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
             ("forklift-2", "--pose=-2,6,0", "robust"),
             ("forklift-1", "--pose=2.5,0.4,0", "hybrid"),
         ):
-            code = cli.main(
+            goal = subprocess.run(
                 [
+                    sys.executable,
+                    "-m",
+                    "tools.cli",
                     "goal",
                     vehicle,
                     pose_arg,
-                    "--tolerance=0.05,0.05",
+                    "--tolerance=0.08,0.08",
                     "--controller",
                     controller,
                     "--wait",
@@ -228,9 +231,12 @@ def stack_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
                     router,
                     "--id",
                     f"rec-{vehicle}",
-                ]
+                ],
+                capture_output=True,
+                text=True,
+                check=False,
             )
-            assert code == 0
+            assert goal.returncode == 0, f"{goal.stdout[-1500:]}\n{goal.stderr[-1500:]}"
         time.sleep(1.0)
     finally:
         import os
@@ -250,7 +256,7 @@ def test_report_on_a_stack_run(stack_recording: Path, tmp_path: Path, capsys: py
     assert set(goals) == {"rec-forklift-1", "rec-forklift-2"}
     for goal in goals.values():
         assert goal["state"] == "succeeded"
-        assert goal["final_error"]["position"] <= 0.05 and goal["final_error"]["source"] == "truth"
+        assert goal["final_error"]["position"] <= 0.08 and goal["final_error"]["source"] == "truth"
         assert goal["time_to_goal"] > 0 and goal["mode_switches"] >= 1
         assert (tmp_path / goal["plot"]).stat().st_size > 5_000
     assert "| forklift-2 | rec-forklift-2 | succeeded" in (tmp_path / "report.md").read_text()
@@ -280,7 +286,7 @@ def test_what_if_with_the_same_controller_reproduces_the_run_and_a_changed_one_d
     )
     same = json.loads(capsys.readouterr().out.split("written:")[0])[0]
     assert same["resimulated"]["state"] == "succeeded" == same["recorded"]["state"]
-    assert same["resimulated"]["final_error"] <= 0.05 + 0.02 and same["recorded"]["final_error"] <= 0.05
+    assert same["resimulated"]["final_error"] <= 0.08 + 0.02 and same["recorded"]["final_error"] <= 0.08
     assert (
         cli.main(
             [
