@@ -214,7 +214,11 @@ def send(collected: Collected, recording: Any) -> int:
             rr.send_columns(
                 path,
                 indexes=indexes,
-                columns=rr.Points2D.columns(positions=xy, radii=[0.12] * len(xy), colors=[color] * len(xy)),
+                columns=rr.Points2D.columns(
+                    positions=xy,
+                    radii=np.full(len(xy), 0.12, dtype=np.float32),
+                    colors=np.tile(np.asarray(color, dtype=np.uint8), (len(xy), 1)),
+                ),
                 recording=recording,
             )
             rr.send_columns(
@@ -244,7 +248,9 @@ def send(collected: Collected, recording: Any) -> int:
             path,
             indexes=_indexes(col),
             columns=rr.Points2D.columns(
-                positions=xy, radii=col.values["radius"], colors=[[255, 80, 80, 110]] * len(xy)
+                positions=xy,
+                radii=np.asarray(col.values["radius"], dtype=np.float32),
+                colors=np.tile(np.asarray([255, 80, 80, 110], dtype=np.uint8), (len(xy), 1)),
             ),
             recording=recording,
         )
