@@ -19,7 +19,9 @@ import numpy as np
 from services.common.timer import LoopTimer
 from services.controller.law import wrap_angle
 from sim.disturbances import InputDisturbance
-from sim.nav200.emulator import EmulatorConfig, Nav200Emulator, Nav200Session
+from sim.nav200.config import EmulatorConfig
+from sim.nav200.emulator import Nav200Emulator
+from sim.nav200.session import Nav200Session
 from sim.plant import kinematics_step
 from sim.plc.model import PlcConfig, PlcModel
 from sim.plc.server import EventLoopThread, PlcServer

@@ -10,7 +10,9 @@ from typing import Any
 import pytest
 
 from schemas import ActuatorFeedback, Health, Pose2D, decode, now_ns
-from sim.nav200.emulator import EmulatorConfig, Nav200Emulator, Nav200Session
+from sim.nav200.config import EmulatorConfig
+from sim.nav200.emulator import Nav200Emulator
+from sim.nav200.session import Nav200Session
 from sim.serial_link import TcpLink
 from tests.conftest import Process, wait_for
 

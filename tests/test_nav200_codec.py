@@ -19,18 +19,20 @@ from services.localisation.nav200.codec import (
     bcc,
     counts_to_angle,
     decode,
-    describe,
-    error_reply,
     omega_from_wire,
     omega_to_wire,
     pack,
+    unpack,
+)
+from services.localisation.nav200.tables import REPLY_FORMATS, REQUEST_FORMATS
+from services.localisation.nav200.telegrams import (
+    describe,
+    error_reply,
     parse_error,
     parse_position,
     position_reply,
     position_request,
-    unpack,
 )
-from services.localisation.nav200.tables import REPLY_FORMATS, REQUEST_FORMATS
 
 DOC_EXAMPLES = {
     "02 05 53 41 15": ("S", "A", b""),

@@ -16,7 +16,9 @@ from services.localisation.nav200.driver import (
     Nav200PortError,
     SerialSettings,
 )
-from sim.nav200.emulator import EmulatorConfig, Nav200Emulator, Nav200Session
+from sim.nav200.config import EmulatorConfig
+from sim.nav200.emulator import Nav200Emulator
+from sim.nav200.session import Nav200Session
 from sim.serial_link import PtyLink, TcpLink
 
 POSE = (3.0, -1.5, 1.0)

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import pytest
 
-from services.localisation.nav200.codec import Telegram, decode, describe, pack
+from services.localisation.nav200.codec import Telegram, decode, pack
 from services.localisation.nav200.tables import REPLY_FORMATS
-from sim.nav200.emulator import EmulatorConfig, Nav200Emulator
+from services.localisation.nav200.telegrams import describe
+from sim.nav200.config import EmulatorConfig
+from sim.nav200.emulator import Nav200Emulator
 
 
 class FakeClock:

@@ -19,9 +19,12 @@ import time
 from pathlib import Path
 
 from services.localisation.main import add_serial_arguments, driver_settings
-from services.localisation.nav200.codec import Nav200Error, OmegaScale, TelegramError, decode, describe
+from services.localisation.nav200.codec import Nav200Error, OmegaScale, TelegramError, decode
 from services.localisation.nav200.driver import Nav200Driver
-from sim.nav200.emulator import EmulatorConfig, Nav200Emulator, Nav200Session
+from services.localisation.nav200.telegrams import describe
+from sim.nav200.config import EmulatorConfig
+from sim.nav200.emulator import Nav200Emulator
+from sim.nav200.session import Nav200Session
 from sim.serial_link import PtyLink, TcpLink
 from tools.args import non_negative_float, parse_pose
 

@@ -12,17 +12,13 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 
 from services.localisation.nav200.codec import (
-    OmegaScale,
-    StreamDecoder,
     Telegram,
     angle_to_counts,
     counts_to_angle,
-    error_reply,
     omega_from_wire,
     pack,
     unpack,
@@ -36,6 +32,8 @@ from services.localisation.nav200.tables import (
     ErrorGroup,
     Mode,
 )
+from services.localisation.nav200.telegrams import error_reply
+from sim.nav200.config import EmulatorConfig, EmulatorCounters, default_world
 
 PoseSource = Callable[[], tuple[float, float, float]]
 LAYERS = range(8)
@@ -48,52 +46,6 @@ FIXED_RULES: dict[str, set[str]] = {
     "UA": {"S"},
     "DA": {"S"},
 }
-
-
-def default_world() -> list[tuple[float, float]]:
-    """Reflectors on the walls of a 30 m × 20 m hall centred on the origin, every 5 m."""
-    points = [(x, y) for x in range(-15, 16, 5) for y in (-10, 10)]
-    points += [(x, y) for x in (-15, 15) for y in (-5, 0, 5)]
-    return [(float(x), float(y)) for x, y in points]
-
-
-@dataclass
-class EmulatorConfig:
-    noise_position: float = 0.008
-    """σ of the position noise, m (NAV200 datasheet: 8 mm)."""
-    noise_heading: float = math.radians(0.1)
-    latency: float = 0.0
-    """Extra delay before each reply, s."""
-    dropout: float = 0.0
-    """Probability that a request gets no reply."""
-    bad_bcc: float = 0.0
-    """Probability that a reply is sent with a corrupted BCC."""
-    error_rate: float = 0.0
-    """Probability that a position request gets an error telegram."""
-    low_quality_rate: float = 0.0
-    """Low-quality spells started per second."""
-    low_quality_duration: float = 1.0
-    low_quality_value: int = 20
-    omega_scale: OmegaScale = OmegaScale.BINARY
-    error_mode_byte: Literal["request", "current"] = "request"
-    stall_code: int = 0xFF
-    scan_period: float = 0.125
-    """The head turns at ≈ 8 Hz; a position is as old as the last scan unless speed is fed in."""
-    power_up_mode: Literal["S", "P"] = "S"
-    seed: int = 0
-    version: bytes = b"\x01\x05\x00"
-    version_text: str = "NAV200 emulator (forkfleet)"
-    serial_number: int = 4242
-
-
-@dataclass
-class EmulatorCounters:
-    requests: int = 0
-    replies: int = 0
-    dropped: int = 0
-    corrupted: int = 0
-    errors: int = 0
-    injected_errors: int = 0
 
 
 @dataclass
@@ -406,32 +358,3 @@ class Nav200Emulator:
                 self.downloaded.add(layer)
             self.layers[layer][number] = (x, y)
         return self._reply("D", "R", layer, number)
-
-
-BITS_PER_CHARACTER = 11
-"""8E1: start, 8 data, parity, stop."""
-
-
-@dataclass
-class Nav200Session:
-    """One connection to the emulator: frames requests out of the byte stream and answers each.
-
-    ``line_rate`` (baud) paces replies as a real RS-232 line would: a reply leaves after the request's and its
-    own wire time (a pty or a socket is otherwise instant). ``None`` answers as fast as the host can.
-    """
-
-    emulator: Nav200Emulator
-    line_rate: int | None = None
-    decoder: StreamDecoder = field(default_factory=StreamDecoder)
-
-    def wire_time(self, n_bytes: int) -> float:
-        return 0.0 if not self.line_rate else n_bytes * BITS_PER_CHARACTER / self.line_rate
-
-    def on_bytes(self, data: bytes) -> list[tuple[float, bytes]]:
-        replies = []
-        for request in self.decoder.feed(data):
-            wire = self.emulator.respond(request)
-            if wire is not None:
-                delay = self.emulator.config.latency + self.wire_time(len(request.encode()) + len(wire))
-                replies.append((delay, wire))
-        return replies

@@ -20,10 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from services.common.zenoh_config import free_port
-from services.localisation.nav200.codec import StreamDecoder, position_reply
+from services.localisation.nav200.codec import StreamDecoder
 from services.localisation.nav200.driver import DriverConfig, Nav200Driver, SerialSettings
 from services.localisation.nav200.tables import REPLY_FORMATS
-from sim.nav200.emulator import BITS_PER_CHARACTER, EmulatorConfig, Nav200Emulator, Nav200Session
+from services.localisation.nav200.telegrams import position_reply
+from sim.nav200.config import EmulatorConfig
+from sim.nav200.emulator import Nav200Emulator
+from sim.nav200.session import BITS_PER_CHARACTER, Nav200Session
 from sim.serial_link import PtyLink, TcpLink
 from tools.bench.report import BenchReport, Figure
 

@@ -16,19 +16,9 @@ from typing import Any, Literal
 
 import serial
 
-from services.localisation.nav200.codec import (
-    ErrorReply,
-    Nav200Error,
-    OmegaScale,
-    Position,
-    StreamDecoder,
-    Telegram,
-    pack,
-    parse_error,
-    parse_position,
-    position_request,
-)
+from services.localisation.nav200.codec import Nav200Error, OmegaScale, StreamDecoder, Telegram, pack
 from services.localisation.nav200.tables import BAUDRATE, BYTESIZE, ERROR_FUNCTION, PARITY, REPLY_FORMATS, STOPBITS
+from services.localisation.nav200.telegrams import ErrorReply, Position, parse_error, parse_position, position_request
 
 log = logging.getLogger(__name__)
 READ_SLICE = 0.005
