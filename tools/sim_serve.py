@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 from pathlib import Path
 
 from schemas import Pose2D, now_ns
 from schemas.keys import TRUTH, check_vehicle
-from services.common.runtime import ServiceRuntime
+from services.common.runtime import ServiceRuntime, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from sim.fleet import FleetScenario, SimFleet
 
@@ -50,7 +49,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    setup_logging(args.log_level)
     try:
         if args.scenario:
             scenario = FleetScenario.from_file(args.scenario)

@@ -180,3 +180,18 @@ class ServiceRuntime:
                 self.publish_health()
             except Exception:
                 log.exception("%s: health publication failed", self.service)
+
+
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+
+def setup_logging(level: str) -> None:
+    logging.basicConfig(level=level, format=LOG_FORMAT)
+
+
+def run_service(service: str, vehicle: str, settings: ZenohSettings, body: Callable[[ServiceRuntime], None]) -> int:
+    """Open the runtime, stop on SIGINT/SIGTERM, run ``body`` until it returns; the process exit code."""
+    with ServiceRuntime(service, vehicle, settings) as runtime:
+        runtime.install_signal_handlers()
+        body(runtime)
+    return 0

@@ -9,13 +9,12 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 from schemas.keys import check_vehicle
-from services.common.runtime import ServiceRuntime
+from services.common.runtime import run_service, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.controller.goals import ControllerConfig
 from services.controller.service import ControllerService
@@ -36,7 +35,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    setup_logging(args.log_level)
     try:
         vehicle = check_vehicle(args.vehicle)
         config = ControllerConfig.from_file(args.config, vehicle) if args.config else ControllerConfig(vehicle)
@@ -45,10 +44,7 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, ValueError, TypeError) as error:
         print(f"forkfleet controller: {error}", file=sys.stderr)
         return 2
-    with ServiceRuntime("controller", vehicle, settings_from_args(args)) as runtime:
-        runtime.install_signal_handlers()
-        ControllerService(config, runtime).run()
-    return 0
+    return run_service("controller", vehicle, settings_from_args(args), lambda rt: ControllerService(config, rt).run())
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,9 +9,8 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import logging
 
-from services.common.runtime import ServiceRuntime
+from services.common.runtime import run_service, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.dispatcher.service import DispatcherService
 
@@ -26,11 +25,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    with ServiceRuntime("dispatcher", "_", settings_from_args(args)) as runtime:
-        runtime.install_signal_handlers()
-        DispatcherService(runtime).run()
-    return 0
+    setup_logging(args.log_level)
+    return run_service("dispatcher", "_", settings_from_args(args), lambda rt: DispatcherService(rt).run())
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,11 +9,10 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 
 from schemas.keys import check_vehicle
-from services.common.runtime import ServiceRuntime
+from services.common.runtime import run_service, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.localisation.nav200.codec import OmegaScale
 from services.localisation.nav200.driver import DriverConfig, SerialSettings
@@ -77,7 +76,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    setup_logging(args.log_level)
     try:
         vehicle = check_vehicle(args.vehicle)
         serial, driver = driver_settings(args)
@@ -85,10 +84,9 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"forkfleet localisation: {error}", file=sys.stderr)
         return 2
-    with ServiceRuntime("localisation", vehicle, settings_from_args(args)) as runtime:
-        runtime.install_signal_handlers()
-        LocalisationService(config, runtime).run()
-    return 0
+    return run_service(
+        "localisation", vehicle, settings_from_args(args), lambda rt: LocalisationService(config, rt).run()
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

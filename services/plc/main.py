@@ -9,12 +9,11 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from pathlib import Path
 
 from schemas.keys import check_vehicle
-from services.common.runtime import ServiceRuntime
+from services.common.runtime import run_service, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.plc.link import PlcLinkConfig
 from services.plc.registers import DEFAULT_MAP, RegisterMapError, load_map
@@ -65,7 +64,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    setup_logging(args.log_level)
     try:
         vehicle = check_vehicle(args.vehicle)
         link = link_config(args)
@@ -75,10 +74,7 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, RegisterMapError) as error:
         print(f"forkfleet plc: {error}", file=sys.stderr)
         return 2
-    with ServiceRuntime("plc", vehicle, settings_from_args(args)) as runtime:
-        runtime.install_signal_handlers()
-        ActuationService(config, runtime).run()
-    return 0
+    return run_service("plc", vehicle, settings_from_args(args), lambda rt: ActuationService(config, rt).run())
 
 
 def main(argv: list[str] | None = None) -> int:

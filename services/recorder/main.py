@@ -9,11 +9,10 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from pathlib import Path
 
-from services.common.runtime import ServiceRuntime
+from services.common.runtime import ServiceRuntime, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.recorder.service import Recorder, RecorderConfig
 
@@ -32,7 +31,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    setup_logging(args.log_level)
     if args.split_size <= 0 or args.split_duration <= 0:
         print("forkfleet record: --split-size and --split-duration must be > 0", file=sys.stderr)
         return 2
