@@ -127,9 +127,13 @@ def run(args: argparse.Namespace) -> BenchReport:
         folder = Path(tmp)
         small = folder / "compare.mcap"
         messages = synthesize(small, 10, args.replay_seconds)
-        baseline = reader_rate(small)
-        rate, _ = convert_rate(small, folder / "compare.rrd")
-        naive = per_message_rate(small, folder / "naive.rrd")
+        # Interleaved, best of three each: the machine is shared, and the best run is the least disturbed one.
+        readers, rates, naives = [], [], []
+        for attempt in range(3):
+            readers.append(reader_rate(small))
+            rates.append(convert_rate(small, folder / f"compare-{attempt}.rrd")[0])
+            naives.append(per_message_rate(small, folder / f"naive-{attempt}.rrd"))
+        baseline, rate, naive = max(readers), max(rates), max(naives)
         report.figures["convert_vs_reader"] = Figure(
             rate,
             "msg/s",
@@ -151,6 +155,14 @@ def run(args: argparse.Namespace) -> BenchReport:
         _, elapsed = convert_rate(hour, folder / "hour.rrd")
         report.figures["hour_10_trucks_convert_time"] = Figure(
             elapsed, "s", target="< 60 s", met=elapsed < 60.0 and args.replay_hour_seconds >= 3600
+        )
+        report.notes.append(
+            "best of 3 interleaved runs each; all runs (msg/s): reader "
+            + ", ".join(f"{v:.0f}" for v in readers)
+            + "; conversion "
+            + ", ".join(f"{v:.0f}" for v in rates)
+            + "; per-message rr.log "
+            + ", ".join(f"{v:.0f}" for v in naives)
         )
         report.notes.append(
             f"comparison file: {messages} messages (10 trucks, {args.replay_seconds:g} s); "

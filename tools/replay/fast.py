@@ -26,7 +26,8 @@ from services.recorder.writer import INVALID_FLAG
 from tools.replay.read import ReadReport
 
 _HEADER = struct.Struct("<BQ")
-_MESSAGE = struct.Struct("<HIQQ")
+_MESSAGE = struct.Struct("<QHIQQ")
+"""A message record after its opcode byte: length, channel id, sequence, log time, publish time."""
 
 
 @dataclass
@@ -70,12 +71,12 @@ def _chunk(state: _State, groups: Groups, chunk: Chunk, report: ReadReport) -> N
     offset, end = 0, len(data)
     unpack_header, unpack_message = _HEADER.unpack_from, _MESSAGE.unpack_from
     keep = state.keep
+    message, count = Opcode.MESSAGE, 0
     while offset < end:
-        opcode, length = unpack_header(data, offset)
-        body = offset + 9
-        offset = body + length
-        if opcode == Opcode.MESSAGE:
-            channel_id, _, log_time, publish_time = unpack_message(data, body)
+        if data[offset] == message:
+            length, channel_id, _, log_time, publish_time = unpack_message(data, offset + 1)
+            body = offset + 9
+            offset = body + length
             group = keep.get(channel_id)
             if group is None:
                 report.invalid += channel_id in keep
@@ -83,11 +84,16 @@ def _chunk(state: _State, groups: Groups, chunk: Chunk, report: ReadReport) -> N
             group.log_time.append(log_time)
             group.publish_time.append(publish_time)
             group.data.append(data[body + 22 : offset])
-            report.messages += 1
-        elif opcode == Opcode.CHANNEL:
+            count += 1
+            continue
+        opcode, length = unpack_header(data, offset)
+        body = offset + 9
+        offset = body + length
+        if opcode == Opcode.CHANNEL:
             from io import BytesIO
 
             _add_channel(state, groups, Channel.read(ReadDataStream(BytesIO(data[body:offset]))))
+    report.messages += count
 
 
 def _message(state: _State, report: ReadReport, channel_id: int, log_time: int, publish_time: int, data: bytes) -> None:
