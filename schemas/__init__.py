@@ -2,7 +2,16 @@
 
 from schemas.codec import MessageRejected, decode, encode
 from schemas.common import FLEET_WIDE, Message, now_ns
-from schemas.fleet import DispatchReply, DispatchRequest, FleetStatus, GoalCancel, Mission, MissionStep, VehicleStatus
+from schemas.fleet import (
+    ControllerParams,
+    DispatchReply,
+    DispatchRequest,
+    FleetStatus,
+    GoalCancel,
+    Mission,
+    MissionStep,
+    VehicleStatus,
+)
 from schemas.keys import DEFAULT_ROOT, KEY_TABLE, KeyMatch, KeySpec, match_key, model_for_key
 from schemas.messages import (
     ActuatorFeedback,
@@ -29,6 +38,7 @@ ALL_MODELS: tuple[type[Message], ...] = (
     EStop,
     Health,
     GoalCancel,
+    ControllerParams,
     Mission,
     MissionStep,
     DispatchRequest,
@@ -43,6 +53,7 @@ __all__ = [
     "FLEET_WIDE",
     "KEY_TABLE",
     "ActuatorFeedback",
+    "ControllerParams",
     "ControllerState",
     "DispatchReply",
     "DispatchRequest",

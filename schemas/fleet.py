@@ -93,3 +93,14 @@ class FleetStatus(Message):
 
     stamp: Stamp
     vehicles: list[VehicleStatus] = Field(default_factory=list, max_length=1000)
+
+
+class ControllerParams(Message):
+    """A controller's settings, published when it starts and every 10 s (recorded with every log)."""
+
+    SCHEMA = "forkfleet.ControllerParams"
+
+    stamp: Stamp
+    vehicle: VehicleId
+    controller: Name
+    settings: dict[Name, float | str | bool] = Field(default_factory=dict, max_length=64)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from schemas.common import FLEET_WIDE, VEHICLE_ID_PATTERN, Message
-from schemas.fleet import DispatchRequest, FleetStatus, GoalCancel, Mission
+from schemas.fleet import ControllerParams, DispatchRequest, FleetStatus, GoalCancel, Mission
 from schemas.messages import (
     ActuatorFeedback,
     ControllerState,
@@ -70,6 +70,7 @@ TRUTH = KeySpec("truth", "truth", Pose2D, "publication")
 HEALTH = KeySpec("health", "health/{service}", Health, "publication", scope="both")
 ALIVE = KeySpec("alive", "alive/{service}", None, "liveliness", scope="both")
 GOAL_CANCEL = KeySpec("goal_cancel", "goal/cancel", GoalCancel, "query")
+PARAMS = KeySpec("params", "params", ControllerParams, "publication")
 # Fleet-wide queryables of the dispatcher, under <root>/_/dispatcher/ (requests in, DispatchReply out).
 DISPATCH_GOAL = KeySpec("dispatch_goal", "dispatcher/goal", Goal, "query", scope="fleet")
 DISPATCH_MISSION = KeySpec("dispatch_mission", "dispatcher/mission", Mission, "query", scope="fleet")
@@ -77,7 +78,7 @@ DISPATCH_REQUEST = KeySpec("dispatch_request", "dispatcher/request", DispatchReq
 DISPATCH_STATUS = KeySpec("dispatch_status", "dispatcher/status", FleetStatus, "query", scope="fleet")
 
 KEY_TABLE: tuple[KeySpec, ...] = (
-    POSE, CMD, STATE, GOAL, GOAL_STATUS, FEEDBACK, ESTOP, TRUTH, HEALTH, ALIVE, GOAL_CANCEL,
+    POSE, CMD, STATE, GOAL, GOAL_STATUS, FEEDBACK, ESTOP, TRUTH, HEALTH, ALIVE, GOAL_CANCEL, PARAMS,
     DISPATCH_GOAL, DISPATCH_MISSION, DISPATCH_REQUEST, DISPATCH_STATUS,
 )  # fmt: skip
 

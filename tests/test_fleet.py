@@ -175,6 +175,11 @@ def test_fleet_goals_rejections_cancel_estop_any_status_and_the_recording(
         for suffix in ("pose", "cmd", "state", "feedback", "truth", "goal/status", "health/plc"):
             assert topics.get(f"fleet/{vehicle}/{suffix}", 0) > 0, suffix
     assert topics["fleet/forklift-2/estop"] > 0
+    with files[-1].open("rb") as stream:
+        metadata = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
+    params = metadata["forkfleet.controller.forklift-1"]
+    assert params["controller"] == "hybrid" and float(params["gains.k_v"]) == 0.5
+    assert {"forkfleet.versions", "forkfleet.recorder", "forkfleet.fleet"} <= set(metadata)
 
     rrd = tmp_path / "run.rrd"
     code = cli.main(["replay", *map(str, files), "--save", str(rrd)])

@@ -165,6 +165,16 @@ def test_rotated_parts_replay_as_one(
         [sys.executable, "-m", "rerun", "rrd", "verify", str(rrd)], capture_output=True, check=False
     )
     assert verify.returncode == 0
+    printed = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "print", str(rrd)], capture_output=True, text=True, check=False
+    ).stdout
+    rows: dict[str, int] = {}
+    for line in printed.splitlines():
+        if line.startswith("Chunk(") and " - /" in line:  # an entity's rows may span several chunks
+            entity = line.rsplit(" - ", 2)[1]
+            rows[entity] = rows.get(entity, 0) + int(line.split(" with ")[1].split()[0])
+    assert rows["/fleet/forklift-1/pose"] == 700 and rows["/fleet/forklift-1/pose/heading"] == 700
+    assert rows["/fleet/forklift-1/pose/path"] == 1
 
 
 @pytest.fixture(scope="module")

@@ -12,6 +12,7 @@ from schemas import (
     ALL_MODELS,
     KEY_TABLE,
     ActuatorFeedback,
+    ControllerParams,
     ControllerState,
     DispatchReply,
     DispatchRequest,
@@ -120,6 +121,12 @@ EXAMPLES: dict[type[Message], dict[str, object]] = {
     ),
     VehicleStatus: dict(vehicle="forklift-1", services=["plc"], pose=[1.0, 2.0, 0.1], mode="local", idle=False),
     FleetStatus: dict(stamp=14, vehicles=[{"vehicle": "forklift-1"}]),
+    ControllerParams: dict(
+        stamp=15,
+        vehicle="forklift-1",
+        controller="hybrid",
+        settings={"gains.k_v": 0.5, "gains.steering_form": "derived", "options.settle": False},
+    ),
 }
 
 
@@ -237,9 +244,11 @@ def test_messages_are_immutable() -> None:
         ("fleet/forklift-1/health/plc", Health, "forklift-1", "plc"),
         ("fleet/_/health/recorder", Health, "_", "recorder"),
         ("fleet/forklift-1/goal/cancel", GoalCancel, "forklift-1", None),
+        ("fleet/forklift-1/params", ControllerParams, "forklift-1", None),
         ("fleet/_/dispatcher/mission", Mission, "_", None),
         ("fleet/_/dispatcher/status", FleetStatus, "_", None),
         ("fleet/forklift-1/goal/cancel", GoalCancel, "forklift-1", None),
+        ("fleet/forklift-1/params", ControllerParams, "forklift-1", None),
         ("fleet/_/dispatcher/mission", Mission, "_", None),
         ("fleet/_/dispatcher/status", FleetStatus, "_", None),
     ],

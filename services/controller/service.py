@@ -9,9 +9,11 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import asdict
 from typing import Any
 
 from schemas import (
+    ControllerParams,
     ControllerState,
     DriveCommand,
     EStop,
@@ -25,12 +27,13 @@ from schemas import (
     decode,
     now_ns,
 )
-from schemas.keys import CMD, ESTOP, GOAL, GOAL_CANCEL, GOAL_STATUS, POSE, STATE
+from schemas.keys import CMD, ESTOP, GOAL, GOAL_CANCEL, GOAL_STATUS, PARAMS, POSE, STATE
 from services.common.runtime import ServiceRuntime
 from services.controller.goals import ControllerConfig, GoalTracker, Output
 
 log = logging.getLogger(__name__)
 WATCH_PERIOD = 0.05
+PARAMS_PERIOD = 10.0
 
 
 def _clip(value: float, limit: float) -> float:
@@ -70,8 +73,26 @@ class ControllerService:
             g.eps_theta,
             rt.key(GOAL),
         )
+        self.publish_params()
+        last_params = self.clock()
         while not rt.stop_event.wait(WATCH_PERIOD):
             self.watch()
+            if self.clock() - last_params >= PARAMS_PERIOD:
+                self.publish_params()
+                last_params = self.clock()
+
+    def publish_params(self) -> None:
+        """The controller's settings, so every recording carries the parameters it ran with."""
+        settings: dict[str, float | str | bool] = {f"gains.{k}": v for k, v in asdict(self.config.gains).items()}
+        settings |= {f"options.{k}": v for k, v in asdict(self.config.options).items()}
+        for name in ("pose_timeout", "abort_after", "success_dwell", "goal_timeout", "control_period"):
+            settings[name] = getattr(self.config, name)
+        self.runtime.publish(
+            PARAMS,
+            ControllerParams(
+                stamp=now_ns(), vehicle=self.config.vehicle, controller=self.config.controller, settings=settings
+            ),
+        )
 
     # -- poses -----------------------------------------------------------------------------------------------
     def on_pose(self, message: Message, key: str) -> None:

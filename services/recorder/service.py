@@ -5,6 +5,7 @@ samples in batches and writes them to MCAP, flushing at least every second and r
 from __future__ import annotations
 
 import datetime as dt
+import json
 import logging
 import platform
 import threading
@@ -51,6 +52,8 @@ class Recorder:
         self.config = config
         self.runtime = runtime
         self.subscriber: Any = None
+        self.params: dict[str, dict[str, str]] = {}
+        """The latest controller parameters of each vehicle, written as metadata into every part."""
         self.totals: dict[str, TopicCounts] = {}
         self.files: list[Path] = []
         self._file: IO[bytes] | None = None
@@ -90,6 +93,8 @@ class Recorder:
         if self._writer is not None and self._file is not None:
             vehicles = sorted({k.split("/")[1] for k in self._writer.counts if k.count("/") >= 2} - {"_"})
             self._writer.metadata("forkfleet.fleet", {"vehicles": vehicles})
+            for vehicle, settings in sorted(self.params.items()):
+                self._writer.metadata(f"forkfleet.controller.{vehicle}", settings)
             self._writer.metadata(
                 "forkfleet.counts",
                 {key: f"{c.written} written, {c.invalid} invalid" for key, c in self._writer.counts.items()},
@@ -147,7 +152,10 @@ class Recorder:
             if sample is None:
                 break
             key = str(sample.key_expr)
-            valid = self._writer.write(key, sample.payload.to_bytes(), now_ns())
+            payload = sample.payload.to_bytes()
+            valid = self._writer.write(key, payload, now_ns())
+            if valid and key.endswith("/params"):
+                self._note_params(key, payload)
             counts = totals.get(key)
             if counts is None:
                 with self._lock:
@@ -157,6 +165,13 @@ class Recorder:
             counts.invalid += 0 if valid else 1
             written += 1
         return written
+
+    def _note_params(self, key: str, payload: bytes) -> None:
+        data = json.loads(payload)
+        self.params[key.split("/")[-2]] = {
+            "controller": str(data["controller"]),
+            **{k: json.dumps(v) for k, v in data["settings"].items()},
+        }
 
     def _report(self) -> None:
         health = self.runtime.health
