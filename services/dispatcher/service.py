@@ -62,6 +62,8 @@ class DispatcherService:
         self.clock = clock
         self.fleet = FleetState()
         self.estops: set[str] = set()
+        self._estop_lock = threading.Lock()
+        """Held e-stops change and are published under this lock, so a 1 Hz repeat never follows a release."""
         self.last_estop_sent = 0.0
         self._lock = threading.RLock()
 
@@ -265,13 +267,14 @@ class DispatcherService:
         engaged = request.action == "estop"
         with self._lock:
             for vehicle in targets:
-                (self.estops.add if engaged else self.estops.discard)(vehicle)
                 if engaged:
                     info = self.fleet.get(vehicle)
                     info.queue.clear()
                     info.mission = None
-        for vehicle in targets:
-            self._publish_estop(vehicle, engaged, request.reason or f"{request.action} by {request.source}")
+        with self._estop_lock:
+            for vehicle in targets:
+                (self.estops.add if engaged else self.estops.discard)(vehicle)
+                self._publish_estop(vehicle, engaged, request.reason or f"{request.action} by {request.source}")
         return reply(True, f"e-stop {'engaged' if engaged else 'released'}", vehicles=targets)
 
     def handle_status(self, payload: bytes) -> bytes:
@@ -296,15 +299,15 @@ class DispatcherService:
                         info.mission = None
                 if info.mission is None and info.queue and info.online and info.goal_state in (None, *TERMINAL):
                     to_send.append(info.queue.popleft())
-            estops = sorted(self.estops)
         for vehicle in to_step:
             self._send_step(vehicle)
         for goal in to_send:
             self._forward(goal)
-        if estops and now - self.last_estop_sent >= ESTOP_REPEAT:
+        if now - self.last_estop_sent >= ESTOP_REPEAT:
             self.last_estop_sent = now
-            for vehicle in estops:
-                self._publish_estop(vehicle, True, "held by the dispatcher")
+            with self._estop_lock:
+                for vehicle in sorted(self.estops):
+                    self._publish_estop(vehicle, True, "held by the dispatcher")
 
     def _publish_estop(self, vehicle: str, engaged: bool, reason: str) -> None:
         message = EStop(stamp=now_ns(), vehicle=vehicle, engaged=engaged, source="dispatcher", reason=reason[:256])
