@@ -34,6 +34,8 @@ from tools.analysis import GoalRun, Recording, Series, load
 
 PERIOD = 0.1
 SUCCESS_DWELL = 1.0
+RESIM_MARGIN = 30.0
+"""Seconds a re-simulated goal may run beyond the recorded one."""
 SMOOTHING = 10
 """Control steps averaged in the input-disturbance estimate."""
 
@@ -48,17 +50,42 @@ def residuals(rec: Recording, run: GoalRun, steps: int) -> NoiseDraw:
         return NoiseDraw(measurement, inputs)
     times = run.start + PERIOD * np.arange(steps)
     last = min(pose.t[-1], truth.t[-1])
+    lag = measurement_lag(pose, truth, run.start, min(last, run.end or last))
     for k, t in enumerate(times):
         if t > last:
             measurement[k] = measurement[k - 1] if k else 0.0
             continue
         tp = float(pose.t[max(0, int(np.searchsorted(pose.t, t, side="right")) - 1)])
         for i, name in enumerate(("x", "y", "theta")):
-            diff = pose.at(name, tp) - _interp(truth, name, tp)
+            diff = pose.at(name, tp) - _interp(truth, name, tp - lag)
             measurement[k, i] = float(wrap_angle(diff)) if name == "theta" else diff
     if feedback is not None:
         inputs[:, :2] = _disturbance(truth, feedback, times, rec.wheelbase)
     return NoiseDraw(measurement, inputs)
+
+
+def measurement_lag(pose: Series, truth: Series, start: float, end: float) -> float:
+    """How old a pose is against the truth (the sensor's scan age and the poll), 0–0.3 s, by least squares.
+
+    The residual that carries over to a re-simulated run is the sensor's noise, not the recorded motion times
+    this age: a re-simulated truck moves differently, so the motion part would be a bias it never had.
+    """
+    mask = pose.window(start, end)
+    if mask.sum() < 10:
+        return 0.0
+    t = pose.t[mask]
+    x, y = pose.values["x"][mask], pose.values["y"][mask]
+    best, best_error = 0.0, float("inf")
+    for lag in np.arange(0.0, 0.301, 0.01):
+        error = float(
+            np.mean(
+                (x - np.interp(t - lag, truth.t, truth.values["x"])) ** 2
+                + (y - np.interp(t - lag, truth.t, truth.values["y"])) ** 2
+            )
+        )
+        if error < best_error:
+            best, best_error = float(lag), error
+    return best
 
 
 def _interp(series: Series, name: str, t: float) -> float:
@@ -256,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
         if truth is None:
             continue
         start = (truth.at("x", goal.start), truth.at("y", goal.start), truth.at("theta", goal.start))
-        duration = math.ceil(((goal.end or truth.t[-1]) - goal.start + 10.0) / PERIOD) * PERIOD
+        duration = math.ceil(((goal.end or truth.t[-1]) - goal.start + RESIM_MARGIN) / PERIOD) * PERIOD
         s = replace(
             base,
             name=f"what-if {goal.goal_id}",

@@ -112,8 +112,10 @@ class ActuationService:
             speed, steer, reason = self.gate.setpoints(now_ns())
             status = self.last_feedback.status if self.last_feedback else None
             enable, fault_reset = self.sequencer.control(status, estop, reset)
-            if not estop and self.sequencer.phase == "enable":
-                self.estop.release_pending = False  # the release has been acted on
+            if enable and not estop:
+                # Only now has the release been acted on: the PLC reported no latched fault and gets its edge.
+                # (Cleared earlier, a stale status could send the sequencer back to "latched" with no request.)
+                self.estop.release_pending = False
         if estop or not enable:
             speed = 0.0
         if reason != "ok":
