@@ -268,8 +268,9 @@ def test_report_on_a_stack_run(stack_recording: Path, tmp_path: Path, capsys: py
     for goal in goals.values():
         assert goal["state"] == "succeeded"
         assert goal["final_error"]["position"] <= 0.08 and goal["final_error"]["source"] == "truth"
-        assert goal["time_to_goal"] > 0 and goal["mode_switches"] >= 1
+        assert goal["time_to_goal"] > 0 and isinstance(goal["mode_switches"], int)
         assert (tmp_path / goal["plot"]).stat().st_size > 5_000
+    assert goals["rec-forklift-1"]["mode_switches"] >= 1, "the hybrid enters Ω_l on its way to the goal ahead"
     assert "| forklift-2 | rec-forklift-2 | succeeded" in (tmp_path / "report.md").read_text()
 
 
