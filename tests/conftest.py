@@ -51,7 +51,10 @@ class Process:
         return self.log_path.read_text(errors="replace")
 
     def wait_output(self, text: str, timeout: float = 15.0) -> None:
-        wait_for(lambda: text in self.output() or self.proc.poll() is not None, timeout, f"{text!r} in output")
+        try:
+            wait_for(lambda: text in self.output() or self.proc.poll() is not None, timeout, f"{text!r} in output")
+        except AssertionError as error:
+            raise AssertionError(f"{error}; {self.args[0]} said: {self.output()[-3000:]}") from None
         assert text in self.output(), f"{self.args[0]} exited: {self.output()[-2000:]}"
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> int:

@@ -13,7 +13,8 @@ from typing import Any
 import pytest
 import yaml
 
-from tests.conftest import REPO, Process, free_port, wait_for
+from services.common.zenoh_config import free_port_block
+from tests.conftest import REPO, Process, wait_for
 from tools import cli
 
 COMPOSE = REPO / "docker-compose.yml"
@@ -66,7 +67,7 @@ def test_the_compose_services_drive_a_goal_as_local_processes(
     spawn: Callable[..., Process], router: str, zsession: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     data = compose()
-    base = free_port() // 2 * 2
+    base = free_port_block(8)
     sim_command = data["services"]["sim"]["command"]
     compose_base = int(sim_command[sim_command.index("--base-port") + 1])
 

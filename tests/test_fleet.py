@@ -14,7 +14,7 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import ActuatorFeedback, GoalStatus, decode, model_for_key
-from services.common.zenoh_config import client_config
+from services.common.zenoh_config import client_config, free_port_block
 from tests.conftest import Process, free_port, wait_for
 from tools import cli
 
@@ -64,7 +64,7 @@ def fleet(tmp_path: Path, spawn: Callable[..., Process]) -> tuple[str, Path, Pro
             {
                 "vehicles": list(TRUCKS),
                 "router": router,
-                "base_port": free_port() // 2 * 2,
+                "base_port": free_port_block(8),
                 "scenario": str(scenario),
                 "controller": {"workspace": [-20, 20, -20, 20]},
             }

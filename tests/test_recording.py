@@ -17,6 +17,7 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import Pose2D
+from services.common.zenoh_config import free_port_block
 from services.recorder.writer import INVALID_FLAG, RecordingWriter, stamp_of
 from tests.conftest import Process, free_port, wait_for
 from tools import cli
@@ -194,7 +195,7 @@ def stack_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
             {
                 "vehicles": ["forklift-1", "forklift-2"],
                 "router": router,
-                "base_port": free_port() // 2 * 2,
+                "base_port": free_port_block(8),
                 "scenario": str(scenario),
             }
         )
