@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+from pathlib import Path
 
 from services.controller.law import wrap_angle
 
@@ -67,3 +69,11 @@ def parse_pose(text: str) -> tuple[float, float, float]:
     x, y = parse_float(parts[0]), parse_float(parts[1])
     theta = parse_angle(parts[2])
     return x, y, float(wrap_angle(theta))
+
+
+def report_missing_files(command: str, paths: list[Path]) -> bool:
+    """Say which of ``paths`` do not exist (on stderr, as ``forkfleet COMMAND: no such file: …``); True if any."""
+    missing = [str(p) for p in paths if not p.is_file()]
+    if missing:
+        print(f"forkfleet {command}: no such file: {', '.join(missing)}", file=sys.stderr)
+    return bool(missing)

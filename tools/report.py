@@ -20,6 +20,7 @@ import numpy as np
 
 from services.controller.law import wrap_angle
 from tools.analysis import GoalRun, Recording, load
+from tools.args import report_missing_files
 
 REST_WINDOW = 10.0
 """Seconds after success over which steering activity at rest is summed."""
@@ -133,9 +134,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    missing = [str(p) for p in args.files if not p.is_file()]
-    if missing:
-        print(f"forkfleet report: no such file: {', '.join(missing)}", file=sys.stderr)
+    if report_missing_files("report", args.files):
         return 2
     rec = load(args.files)
     if not rec.goals:

@@ -31,6 +31,7 @@ from sim.closed_loop import RunResult, simulate_with_noise
 from sim.disturbances import NoiseDraw
 from sim.scenarios import scenario as named_scenario
 from tools.analysis import GoalRun, Recording, Series, load
+from tools.args import report_missing_files
 
 PERIOD = 0.1
 SUCCESS_DWELL = 1.0
@@ -261,9 +262,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    missing = [str(p) for p in args.files if not p.is_file()]
-    if missing:
-        print(f"forkfleet what-if: no such file: {', '.join(missing)}", file=sys.stderr)
+    if report_missing_files("what-if", args.files):
         return 2
     try:
         config = ControllerConfig.from_file(args.gains, args.vehicle) if args.gains else ControllerConfig(args.vehicle)

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from schemas.keys import check_vehicle
+from tools.args import report_missing_files
 from tools.replay.fast import read_grouped
 from tools.replay.read import ReadReport
 from tools.replay.rerun_out import blueprint, collect, send
@@ -68,9 +69,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 def run(args: argparse.Namespace) -> int:
     import rerun as rr
 
-    missing = [str(p) for p in args.files if not p.is_file()]
-    if missing:
-        print(f"forkfleet replay: no such file: {', '.join(missing)}", file=sys.stderr)
+    if report_missing_files("replay", args.files):
         return 2
     if args.vehicle:
         try:
