@@ -225,21 +225,50 @@ def test_estop_state_counts_sources() -> None:
 
 
 def test_enable_sequencer() -> None:
-    clean = {"watchdog_tripped": False, "estop": False}
-    tripped = {"watchdog_tripped": True, "estop": False}
-    seq = EnableSequencer()
-    assert seq.control(None, False, False) == (False, False)
-    assert seq.control(clean, False, False) == (False, False)
-    assert seq.control(clean, False, False) == (True, False)
+    clean = {"watchdog_tripped": False, "estop": False, "enabled": False}
+    enabled = {"watchdog_tripped": False, "estop": False, "enabled": True}
+    tripped = {"watchdog_tripped": True, "estop": False, "enabled": False}
+    seq = EnableSequencer(pulse=0.05, confirm_timeout=0.5, reset_timeout=1.0)
+    assert seq.control(None, False, False, 0.0) == (False, False)
+    assert seq.control(clean, False, False, 0.01) == (False, False)  # enable held low for a pulse first
+    assert seq.control(clean, False, False, 0.03) == (False, False)
+    assert seq.control(clean, False, False, 0.07) == (True, False)
+    assert seq.control(enabled, False, False, 0.1) == (True, False)
     # A trip: stay disabled until a reset is requested, then reset, settle, and a fresh enable edge.
-    assert seq.control(tripped, False, False) == (False, False)
-    assert [seq.control(tripped, False, False) for _ in range(3)] == [(False, False)] * 3
-    assert seq.control(tripped, False, True) == (False, True)
-    assert seq.control(clean, False, False) == (False, False)
-    assert seq.control(clean, False, False) == (False, False)
-    assert seq.control(clean, False, False) == (True, False)
-    assert seq.control(clean, True, False) == (False, False)  # e-stop overrides everything
+    assert seq.control(tripped, False, False, 1.0) == (False, False)
+    assert [seq.control(tripped, False, False, 1.1 + i) for i in range(3)] == [(False, False)] * 3
+    assert seq.control(tripped, False, True, 5.0) == (False, True)
+    # fault_reset stays high for a whole pulse, and until the PLC reports the fault gone.
+    assert seq.control(clean, False, True, 5.01) == (False, True)
+    assert seq.control(tripped, False, True, 5.2) == (False, True)
+    assert seq.control(clean, False, True, 5.3) == (False, False)
+    assert seq.control(clean, False, True, 5.32) == (False, False)
+    assert seq.control(clean, False, True, 5.36) == (True, False)
+    assert seq.control(clean, True, False, 5.4) == (False, False)  # e-stop overrides everything
     restarted = EnableSequencer()  # a service restarted after a kill finds the PLC tripped
-    assert restarted.control(None, False, False) == (False, False)
-    assert restarted.control(tripped, False, False) == (False, False)
-    assert restarted.control(tripped, False, False) == (False, False)
+    assert restarted.control(None, False, False, 0.0) == (False, False)
+    assert restarted.control(tripped, False, False, 0.1) == (False, False)
+    assert restarted.control(tripped, False, False, 0.2) == (False, False)
+
+
+def test_enable_sequencer_makes_the_edge_again_when_the_plc_missed_it() -> None:
+    clean = {"watchdog_tripped": False, "estop": False, "enabled": False}
+    seq = EnableSequencer(pulse=0.05, confirm_timeout=0.5)
+    seq.control(clean, False, False, 0.0)
+    assert seq.control(clean, False, False, 0.06) == (True, False)
+    assert seq.control(clean, False, False, 0.4) == (True, False)  # not confirmed yet: still within the timeout
+    assert seq.control(clean, False, False, 0.6) == (False, False)  # missed: enable dropped ...
+    assert seq.retries == 1
+    assert seq.control(clean, False, False, 0.63) == (False, False)  # ... for a whole pulse
+    assert seq.control(clean, False, False, 0.67) == (True, False)  # and raised again
+
+
+def test_enable_sequencer_gives_up_a_reset_the_plc_does_not_take_and_retries_while_requested() -> None:
+    tripped = {"watchdog_tripped": True, "estop": False, "enabled": False}
+    seq = EnableSequencer(pulse=0.05, reset_timeout=1.0)
+    seq.control(tripped, False, False, 0.0)
+    assert seq.control(tripped, False, True, 0.1) == (False, True)
+    assert seq.control(tripped, False, True, 0.9) == (False, True)
+    assert seq.control(tripped, False, True, 1.2) == (False, False)  # the fault persists: back to latched
+    assert seq.retries == 1
+    assert seq.control(tripped, False, True, 1.3) == (False, True)  # the release is still pending: reset again

@@ -62,33 +62,68 @@ class EStopState:
 
 @dataclass
 class EnableSequencer:
-    """The control word over cycles: a latched PLC fault is reset only on request (an e-stop release), and the
-    drive is enabled by a fresh edge after that; a PLC that starts clean is enabled after one disabled cycle."""
+    """The control word over time, confirmed against the PLC's status.
 
+    A latched PLC fault is reset only on request (an e-stop release): ``fault_reset`` is held high until the status
+    shows the fault gone (at least ``pulse`` seconds, so a PLC scanning slower than this service cannot miss it);
+    then ``enable`` is held low for ``pulse`` and raised. If the PLC does not report itself enabled within
+    ``confirm_timeout`` (it missed the edge), the edge is made again. A PLC that starts clean gets the same sequence.
+    """
+
+    pulse: float = 0.06
+    confirm_timeout: float = 0.5
+    reset_timeout: float = 1.0
     phase: str = "start"
-    """start → enable; latched → (reset requested) reset → settle → enable."""
+    """start → settle → enable; latched → (reset requested) reset → settle → enable."""
+    since: float = 0.0
+    retries: int = 0
+    """Edges made again because the PLC did not confirm the enable, and resets it did not take."""
 
-    def control(self, status: dict[str, bool] | None, estop: bool, reset_requested: bool) -> tuple[bool, bool]:
-        """(enable, fault_reset) for this cycle, given the PLC's last status."""
+    def _enter(self, phase: str, now: float) -> None:
+        self.phase, self.since = phase, now
+
+    def control(
+        self, status: dict[str, bool] | None, estop: bool, reset_requested: bool, now: float
+    ) -> tuple[bool, bool]:
+        """(enable, fault_reset) for this cycle, given the PLC's last status and the time ``now`` in seconds."""
         latched = status is not None and any(status.get(name, False) for name in LATCHED_FAULTS)
+        held = now - self.since
         if estop:
-            self.phase = "latched"
+            self._enter("latched", now)
             return False, False
         if self.phase == "start":
-            self.phase = "latched" if latched else ("enable" if status is not None else "start")
+            if status is not None:
+                self._enter("latched" if latched else "settle", now)
             return False, False
-        if self.phase == "enable":
-            if latched:
-                self.phase = "latched"
-                return False, False
-            return True, False
         if self.phase == "latched":
-            if reset_requested or not latched:
-                self.phase = "reset" if latched else "settle"
-                return False, latched
+            if not latched:
+                self._enter("settle", now)
+            elif reset_requested:
+                self._enter("reset", now)
+                return False, True
             return False, False
         if self.phase == "reset":
-            self.phase = "settle"
+            if held >= self.pulse and not latched:
+                self._enter("settle", now)
+                return False, False
+            if held > self.reset_timeout:
+                self.retries += 1
+                self._enter("latched", now)  # the PLC kept its fault (its cause persists); a pending request retries
+                return False, False
+            return False, True
+        if self.phase == "settle":
+            if held >= self.pulse:
+                self._enter("enable", now)
+                return True, False
             return False, False
-        self.phase = "enable"  # settle: one cycle with enable low, then the edge
-        return False, False
+        # enable
+        if latched:
+            self._enter("latched", now)
+            return False, False
+        if status is not None and status.get("enabled", True):
+            self.since = now  # confirmed: keep it so
+        elif held > self.confirm_timeout:
+            self.retries += 1
+            self._enter("settle", now)
+            return False, False
+        return True, False

@@ -111,7 +111,10 @@ class ActuationService:
             reset = self.estop.release_pending
             speed, steer, reason = self.gate.setpoints(now_ns())
             status = self.last_feedback.status if self.last_feedback else None
-            enable, fault_reset = self.sequencer.control(status, estop, reset)
+            retries = self.sequencer.retries
+            enable, fault_reset = self.sequencer.control(status, estop, reset, self.clock())
+            if self.sequencer.retries > retries:
+                self.runtime.health.count("enable_retries")
             if enable and not estop:
                 # Only now has the release been acted on: the PLC reported no latched fault and gets its edge.
                 # (Cleared earlier, a stale status could send the sequencer back to "latched" with no request.)
