@@ -139,19 +139,22 @@ def _loop(
         t = k * scenario.control_period
         meas = noise.measurement[k]
         measured = (x + meas[0], y + meas[1], wrap_angle(theta + meas[2]))
-        law_state, command = update(law_state, *measured, goal, params, scenario.control_period)
+        odometry = (motor_state.v, motor_state.delta) if motors is not None else None
+        law_state, command = update(law_state, *measured, goal, params, scenario.control_period, odometry)
         metrics.sample(k, t, x, y, theta, command)
         if on_sample is not None:
             on_sample(k, t, (x, y, theta), measured, command, motor_state)
         eps_v, eps_delta, slip = noise.inputs[k]
         for _ in range(substeps):
             if motors is None:
-                v_wheel, delta_wheel = command.v, command.delta
+                v_wheel, delta_wheel, speed_error = command.v, command.delta, eps_v
             else:
                 motor_state = motors_step(motor_state, command.v, command.delta, motors)
                 v_wheel, delta_wheel = motor_state.v, motor_state.delta
+                # A wheel held by the brake does not move under a speed disturbance (as in ``sim.fleet``).
+                speed_error = np.where(np.equal(v_wheel, 0.0), 0.0, eps_v)
             x, y, theta = kinematics_step(
-                x, y, theta, v_wheel * (1.0 - slip) + eps_v, delta_wheel + eps_delta, dt, wheelbase
+                x, y, theta, v_wheel * (1.0 - slip) + speed_error, delta_wheel + eps_delta, dt, wheelbase
             )
     return metrics.result(x, y, theta)
 

@@ -264,25 +264,3 @@ def test_array_batch_equals_scalar_calls() -> None:
         assert float(one.v) == batch.v[i]  # type: ignore[index]
         assert float(one.delta) == batch.delta[i]  # type: ignore[index]
         assert int(one.mode) == batch.mode[i]  # type: ignore[index]
-
-
-def test_robust_reverses_onto_a_goal_behind_and_keeps_its_direction() -> None:
-    params = ControlParams(controller="robust", gains=EXP)
-    state, cmd = update(initial_state(), 2.0, 0.0, 0.0, Goal2D(0.0, 0.0, 0.0), params, 0.1)
-    assert state.reverse and float(cmd.v) < 0 and abs(float(cmd.delta)) < 0.01
-    # Ahead: forward, like the hybrid.
-    state_f, cmd_f = update(initial_state(), -2.0, 0.0, 0.0, Goal2D(0.0, 0.0, 0.0), params, 0.1)
-    hybrid = update(initial_state(), -2.0, 0.0, 0.0, Goal2D(0.0, 0.0, 0.0), ControlParams(gains=EXP), 0.1)[1]
-    assert not state_f.reverse and float(cmd_f.v) == float(hybrid.v) and float(cmd_f.delta) == float(hybrid.delta)
-    # Near the goal the direction is kept (no dithering across the goal).
-    near, _ = update(state, 0.05, 0.0, 0.0, Goal2D(0.0, 0.0, 0.0), params, 0.1)
-    assert near.reverse
-
-
-def test_robust_direction_choice_has_hysteresis() -> None:
-    params = ControlParams(controller="robust", gains=EXP)
-    # Goal abeam: costs are about equal, so whichever direction the truck has, it keeps.
-    for was in (False, True):
-        state = replace(initial_state(), reverse=was)
-        kept, _ = update(state, 0.0, -2.0, 0.0, Goal2D(0.0, 0.0, 0.0), params, 0.1)
-        assert bool(kept.reverse) == was

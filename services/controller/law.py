@@ -21,7 +21,7 @@ V̇_g2 = −k_α α² cos δ of the derivation.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TypeAlias
+from typing import Any, TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,7 +34,8 @@ Flag: TypeAlias = bool | NDArray[np.bool_]
 MODE_GLOBAL = 0
 MODE_LOCAL = 1
 MODE_SETTLED = 2
-MODE_NAMES = ("global", "local", "settled")
+MODE_STAGING = 3
+MODE_NAMES = ("global", "local", "settled", "staging")
 
 
 def wrap_angle(angle: Real) -> Real:
@@ -122,8 +123,8 @@ class LawState:
     settled: Flag = False
     settle_time: Real = 0.0
     delta_hold: Real = 0.0
-    reverse: Flag = False
-    """``robust`` only: driving in reverse (the law runs on the reversed truck θ + π, −v, −δ)."""
+    robust: Any = None
+    """``robust`` only: its ``RobustState`` (created on the first sample)."""
 
 
 def initial_state(shape: tuple[int, ...] = ()) -> LawState:
@@ -135,7 +136,6 @@ def initial_state(shape: tuple[int, ...] = ()) -> LawState:
         settled=np.zeros(shape, dtype=bool),
         settle_time=np.zeros(shape),
         delta_hold=np.zeros(shape),
-        reverse=np.zeros(shape, dtype=bool),
     )
 
 
@@ -176,35 +176,36 @@ def choose_reverse(was_reverse: Flag, x: Real, y: Real, theta: Real, goal: Goal2
 
 
 def update(
-    state: LawState, x: Real, y: Real, theta: Real, goal: Goal2D, params: ControlParams, dt: float
+    state: LawState,
+    x: Real,
+    y: Real,
+    theta: Real,
+    goal: Goal2D,
+    params: ControlParams,
+    dt: float,
+    odometry: tuple[Real, Real] | None = None,
 ) -> tuple[LawState, Command]:
     """One control sample: measured pose in, new memory and command out (no I/O, no clock).
 
-    ``robust`` (in progress, beyond the paper) is the hybrid law with a direction of travel chosen per goal: a
-    reversing truck is the same kinematics with θ + π, −v and −δ, so the law runs on whichever frame makes the
-    goal cheaper to reach (k_φ φ² + α²), switching only when the other is clearly cheaper (hysteresis) and
-    never inside 2 ε_p of the goal.
+    ``hybrid`` and ``global`` are the paper's laws on the measurement. ``robust`` (beyond the paper, see
+    ``services.controller.robust``) runs the hybrid law on a filtered pose with direction choice, stall escape,
+    re-approach and a settled state; ``odometry`` (wheel speed, steering angle) feeds its filter, or it uses its
+    last command.
     """
-    gains, options = params.gains, params.options
-    reverse: Flag = False
     if params.controller == "robust":
-        reverse = choose_reverse(state.reverse, x, y, theta, goal, gains)
-        theta = np.where(reverse, np.add(theta, np.pi), theta)
-        goal = Goal2D(goal.x, goal.y, np.where(reverse, np.add(goal.theta, np.pi), goal.theta))
+        return _update_robust(state, x, y, theta, goal, params, dt, odometry)
+    gains, options = params.gains, params.options
     nav = navigation(x, y, theta, goal.x, goal.y, goal.theta)
     v = drive_speed(nav, gains)
     local: Flag
     delta_raw: Real
-    if params.controller in ("hybrid", "robust"):
+    if params.controller == "hybrid":
         local = in_local_set(nav, gains, state.local, options.hysteresis)
         delta_raw = np.where(local, steer_local(nav, v, gains), steer_global(nav, v, gains))
     else:
         local = np.zeros(np.shape(nav.rho), dtype=bool) if np.ndim(nav.rho) else False
         delta_raw = steer_global(nav, v, gains)
     delta = np.clip(delta_raw, -gains.delta_max, gains.delta_max)
-    if params.controller == "robust":
-        v = np.where(reverse, -np.asarray(v), v)
-        delta = np.where(reverse, -np.asarray(delta), delta)
     mode = np.where(local, MODE_LOCAL, MODE_GLOBAL)
 
     settled: Flag = state.settled
@@ -222,6 +223,32 @@ def update(
         delta = np.where(settled, state.delta_hold, delta)
         mode = np.where(settled, MODE_SETTLED, mode)
 
-    new_state = LawState(local=local, settled=settled, settle_time=settle_time, delta_hold=delta, reverse=reverse)
+    new_state = LawState(local=local, settled=settled, settle_time=settle_time, delta_hold=delta)
     command = Command(v=v, delta=delta, mode=mode, nav=nav, V_g=lyapunov_global(nav, gains), V_l=lyapunov_local(nav))
+    return new_state, command
+
+
+def _update_robust(
+    state: LawState,
+    x: Real,
+    y: Real,
+    theta: Real,
+    goal: Goal2D,
+    params: ControlParams,
+    dt: float,
+    odometry: tuple[Real, Real] | None,
+) -> tuple[LawState, Command]:
+    from services.controller.robust import robust_initial_state, robust_update
+
+    inner = state.robust if state.robust is not None else robust_initial_state(np.shape(x))
+    inner, out = robust_update(inner, x, y, theta, (goal.x, goal.y, goal.theta), params, dt, odometry)
+    nav = Navigation(out.rho, out.phi, out.alpha, out.theta_e)
+    scalar = np.ndim(x) == 0
+    v, delta, mode = (float(out.v), float(out.delta), int(out.phase)) if scalar else (out.v, out.delta, out.phase)
+    new_state = LawState(
+        local=out.phase == MODE_LOCAL, settled=out.phase == MODE_SETTLED, delta_hold=delta, robust=inner
+    )
+    command = Command(
+        v=v, delta=delta, mode=mode, nav=nav, V_g=lyapunov_global(nav, params.gains), V_l=lyapunov_local(nav)
+    )
     return new_state, command

@@ -64,12 +64,91 @@ class Options:
 
 
 @dataclass(frozen=True)
+class RobustOptions:
+    """Settings of the ``robust`` controller (see ``services.controller.robust``). SI units."""
+
+    filter_gain_moving: float = 0.05
+    """Least share of the position innovation taken per sample while the wheel turns ..."""
+    filter_gain_still: float = 0.03
+    """... and at rest, where the estimate is the running mean of the measurements until then."""
+    filter_heading_gain_moving: float = 0.1
+    filter_heading_gain_still: float = 0.05
+    filter_reset: float = 0.5
+    """An innovation beyond this (m or rad) restarts the estimate at the measurement."""
+    speed_gain: float = 0.5
+    """Outside Ω_l, v = this gain × ρ cos α in place of k_v (the law's steering is unchanged), 1/s."""
+    braking: float = 0.5
+    """Deceleration the speed profile plans with: |v| ≤ √(2 a ρ), m/s² (the truck brakes at 1.0)."""
+    carrot_distance: float = 2.0
+    """The global law steers to the point this far ahead on the target's axis (0: to the target itself), m."""
+    abeam_share: float = 0.3
+    """Outside Ω_l, |v| ≥ k_v ρ × this share: the way out of the α = ±π/2 stall."""
+    creep_speed: float = 0.02
+    """The least speed commanded while moving, above the drive deadband, m/s."""
+    local_speed_gain: float = 0.5
+    """Inside Ω_l, |v| = this gain × the distance along the heading (above ``creep_speed``), 1/s."""
+    approach_cone: float = 0.5
+    """A truck whose bearing to the goal is further than this off the goal's axis goes via the staging pose, rad."""
+    turning_speed_max: float = 0.1
+    """... the speed floor that lets the local law turn the heading is at most this, m/s."""
+    stop_distance: float = 0.003
+    """Inside Ω_l, zero speed once the goal is this close along the heading, m."""
+    steer_rate: float = 1.2
+    """Steering command slew limit, rad/s (the steering motor's rate)."""
+    local_hysteresis: float = 0.5
+    reapproach_radius: float = 0.05
+    """Closer than this to the goal outside Ω_l (heading off): re-approach, m."""
+    stop_wait: float = 0.5
+    """Stopped this long at the goal outside the settle tolerance: re-approach, s."""
+    staging_distance: float = 1.5
+    corridor_length: float = 2.0
+    """The local law also runs in a corridor this long on the goal's axis, m ..."""
+    corridor_lateral: float = 0.15
+    """... this wide either side, m ..."""
+    corridor_heading: float = 0.3
+    """... for a truck heading within this of the goal's heading × min(1, ρ / 1 m), rad ..."""
+    corridor_heading_min: float = 0.02
+    """... but at least this (the local law has too little travel left to turn out more near the goal), rad."""
+    axis_rate: float = 1.0
+    """The corridor's heading reference −atan(k_y y) towards the axis uses k_y = this rate / |v|, 1/s ..."""
+    axis_gain_max: float = 8.0
+    """... at most this k_y, 1/m."""
+    trim_distance: float = 0.5
+    """A truck stopped on the axis with only a small heading error backs off this far and comes in again, m."""
+    trim_lateral: float = 0.004
+    """... if its lateral offset is below this (else it re-approaches from the staging pose), m."""
+    staging_reach: float = 0.1
+    staging_timeout: float = 40.0
+    max_reapproaches: int = 20
+    settle_position: float = 0.005
+    settle_heading: float = 0.003
+    dwell: float = 1.0
+    release: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"robust option {name} must be finite and >= 0, got {value!r}")
+        for name in (
+            "filter_gain_moving",
+            "filter_gain_still",
+            "filter_heading_gain_moving",
+            "filter_heading_gain_still",
+        ):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ValueError(f"robust option {name} must be in (0, 1]")
+        if self.release < 1.0:
+            raise ValueError("release must be >= 1")
+
+
+@dataclass(frozen=True)
 class ControlParams:
     """Everything the control law needs: the controller kind, gains and options."""
 
     controller: Literal["hybrid", "global", "robust"] = "hybrid"
     gains: Gains = field(default_factory=Gains)
     options: Options = field(default_factory=Options)
+    robust: RobustOptions = field(default_factory=RobustOptions)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
