@@ -128,7 +128,7 @@ def _loop(
 ) -> dict[str, Any]:
     """The closed loop shared by single runs and batches. ``noise`` rows are control steps (last axis: runs)."""
     params, motors = scenario.params, scenario.motors
-    goal = Goal2D(*scenario.goal)
+    goal = Goal2D(*scenario.goal, tolerance=scenario.tolerance)
     x, y, theta = start
     law_state = initial_state(shape)
     motor_state = MotorState() if not shape else MotorState(*(np.zeros(shape) for _ in range(4)))

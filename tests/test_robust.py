@@ -98,7 +98,8 @@ def test_a_goal_abeam_does_not_stall_the_truck() -> None:
     _, out = step(state, 0.0, -2.0, 0.0)
     hybrid = update(initial_state(), 0.0, -2.0, 0.0, Goal2D(*GOAL), ControlParams(gains=EXP), 0.1)[1]
     assert abs(float(hybrid.v)) < 1e-9
-    assert abs(float(out.v)) >= OPTIONS.abeam_share * OPTIONS.speed_gain * 2.0 - 1e-9
+    # (the wheel still straight: the steering-rate awareness scales the floor down while it turns)
+    assert abs(float(out.v)) >= OPTIONS.steer_gap_floor * OPTIONS.abeam_share * OPTIONS.speed_gain * 2.0 - 1e-9
     assert abs(float(out.delta)) > 0.0
 
 

@@ -201,7 +201,7 @@ class GoalTracker:
             pose.x,
             pose.y,
             pose.theta,
-            Goal2D(goal.x, goal.y, goal.theta),
+            Goal2D(goal.x, goal.y, goal.theta, (goal.tolerance_position, goal.tolerance_heading)),
             active.params,
             self.config.control_period,
         )

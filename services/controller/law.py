@@ -156,6 +156,8 @@ class Goal2D:
     x: Real
     y: Real
     theta: Real
+    tolerance: tuple[float, float] | None = None
+    """(m, rad) the goal asks for; ``robust`` settles inside half of it (else inside its own settle band)."""
 
 
 DIRECTION_HYSTERESIS = 0.6
@@ -241,7 +243,7 @@ def _update_robust(
     from services.controller.robust import robust_initial_state, robust_update
 
     inner = state.robust if state.robust is not None else robust_initial_state(np.shape(x))
-    inner, out = robust_update(inner, x, y, theta, (goal.x, goal.y, goal.theta), params, dt, odometry)
+    inner, out = robust_update(inner, x, y, theta, (goal.x, goal.y, goal.theta), params, dt, odometry, goal.tolerance)
     nav = Navigation(out.rho, out.phi, out.alpha, out.theta_e)
     scalar = np.ndim(x) == 0
     v, delta, mode = (float(out.v), float(out.delta), int(out.phase)) if scalar else (out.v, out.delta, out.phase)

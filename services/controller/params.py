@@ -75,10 +75,18 @@ class RobustOptions:
     filter_heading_gain_still: float = 0.05
     filter_reset: float = 0.5
     """An innovation beyond this (m or rad) restarts the estimate at the measurement."""
-    speed_gain: float = 0.5
+    speed_gain: float = 0.75
     """Outside Ω_l, v = this gain × ρ cos α in place of k_v (the law's steering is unchanged), 1/s."""
     braking: float = 0.5
     """Deceleration the speed profile plans with: |v| ≤ √(2 a ρ), m/s² (the truck brakes at 1.0)."""
+    pivot_enter: float = 2.0
+    """|α| beyond which the truck pivots at full lock towards its target, rad ..."""
+    pivot_exit: float = 0.8
+    """... until |α| is below this, rad."""
+    pivot_lock: float = 0.9
+    """The pivot drives once the wheel is past this share of the steering stop."""
+    pivot_speed: float = 0.5
+    """Wheel speed while pivoting, m/s."""
     carrot_distance: float = 2.0
     """The global law steers to the point this far ahead on the target's axis (0: to the target itself), m."""
     abeam_share: float = 0.3
@@ -89,14 +97,22 @@ class RobustOptions:
     """Inside Ω_l, |v| = this gain × the distance along the heading (above ``creep_speed``), 1/s."""
     approach_cone: float = 0.5
     """A truck whose bearing to the goal is further than this off the goal's axis goes via the staging pose, rad."""
+    final_braking: float = 0.05
+    """Inside Ω_l, |v| ≥ √(2 a d) with this a at distance d from the goal along the heading, m/s² (0: off)."""
     turning_speed_max: float = 0.1
     """... the speed floor that lets the local law turn the heading is at most this, m/s."""
+    drive_deadband: float = 0.005
+    """Speeds below this do not move the truck (the PLC's drive deadband): commanded as exactly zero, m/s."""
     stop_distance: float = 0.003
     """Inside Ω_l, zero speed once the goal is this close along the heading, m."""
+    steer_gap_band: float = 0.6
+    """The speed is scaled by 1 − |δ_wanted − δ_wheel| / this band, rad ..."""
+    steer_gap_floor: float = 0.25
+    """... but not below this share."""
     steer_rate: float = 1.2
     """Steering command slew limit, rad/s (the steering motor's rate)."""
     local_hysteresis: float = 0.5
-    reapproach_radius: float = 0.05
+    reapproach_radius: float = 0.3
     """Closer than this to the goal outside Ω_l (heading off): re-approach, m."""
     stop_wait: float = 0.5
     """Stopped this long at the goal outside the settle tolerance: re-approach, s."""
@@ -109,14 +125,17 @@ class RobustOptions:
     """... for a truck heading within this of the goal's heading × min(1, ρ / 1 m), rad ..."""
     corridor_heading_min: float = 0.02
     """... but at least this (the local law has too little travel left to turn out more near the goal), rad."""
-    axis_rate: float = 1.0
-    """The corridor's heading reference −atan(k_y y) towards the axis uses k_y = this rate / |v|, 1/s ..."""
+    axis_rate_share: float = 0.5
+    """The corridor's heading reference −atan(k_y y) towards the axis uses k_y = r / |v|, the lateral offset
+    decaying at r = this share of the local law's heading rate k_θ / k_v ..."""
     axis_gain_max: float = 8.0
     """... at most this k_y, 1/m."""
     trim_distance: float = 0.5
     """A truck stopped on the axis with only a small heading error backs off this far and comes in again, m."""
     trim_lateral: float = 0.004
     """... if its lateral offset is below this (else it re-approaches from the staging pose), m."""
+    staging_exit: float = 0.5
+    """On the way to the staging pose, the goal is approached once inside this share of its corridor."""
     staging_reach: float = 0.1
     staging_timeout: float = 40.0
     max_reapproaches: int = 20

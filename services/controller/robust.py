@@ -98,6 +98,7 @@ class RobustState:
     staging_distance: Array = 0.0
     """How far from the goal the current staging pose is, m."""
     reapproaches: Array = 0
+    pivot: Array = False
 
 
 def robust_initial_state(shape: tuple[int, ...] = ()) -> RobustState:
@@ -123,6 +124,7 @@ def robust_initial_state(shape: tuple[int, ...] = ()) -> RobustState:
         staging_side=np.ones(shape),
         staging_distance=zeros,
         reapproaches=np.zeros(shape, dtype=np.int64),
+        pivot=false,
     )
 
 
@@ -210,7 +212,10 @@ def _frame_speed(
     # local law's rate k_θ / k_v is reachable within the steering stop; zero only when both are done.
     turning_floor = np.abs(theta_e) * gains.k_theta / gains.k_v * gains.l / np.sin(gains.delta_max)
     floor_l = np.maximum(options.creep_speed, np.minimum(turning_floor, options.turning_speed_max))
-    magnitude_l = np.maximum(options.local_speed_gain * np.abs(along), floor_l)
+    # Near the goal a constant-deceleration profile √(2 a d) instead of the exponential k d: the last
+    # centimetres take a second, not several (at most ``final_braking``, so the stop stays within the band).
+    final = np.sqrt(2.0 * options.final_braking * np.abs(along))
+    magnitude_l = np.maximum(np.maximum(options.local_speed_gain * np.abs(along), final), floor_l)
     # ... and never faster than the truck can brake within the distance left.
     magnitude_l = np.minimum(
         magnitude_l, np.maximum(np.sqrt(2.0 * options.braking * np.abs(along)), options.creep_speed)
@@ -229,9 +234,13 @@ def robust_update(
     params: ControlParams,
     dt: float,
     odometry: tuple[Array, Array] | None = None,
+    tolerance: tuple[float, float] | None = None,
 ) -> tuple[RobustState, RobustOutput]:
-    """One sample of the robust controller (see the module docstring)."""
+    """One sample of the robust controller (see the module docstring); ``tolerance`` is the goal's (m, rad)."""
     gains, options = params.gains, params.robust
+    settle_p, settle_h = options.settle_position, options.settle_heading
+    if tolerance is not None:
+        settle_p, settle_h = 0.5 * tolerance[0], 0.5 * tolerance[1]
     odo = odometry if odometry is not None else (state.last_v, state.last_delta)
     ex, ey, et, samples = filter_pose(state, x, y, theta, odo, gains, options, dt)
     gx, gy, gt = goal
@@ -268,9 +277,10 @@ def robust_update(
     corridor = _where(was_local, stay_corridor, in_corridor)
     local = corridor & ~staging
     # k_y scheduled with the speed (k_y = rate / |v|, at most ``axis_gain_max``): the lateral offset decays at
-    # ``axis_rate`` per second whatever the speed, slower than the heading loop's k_θ / k_v.
+    # a share of the heading loop's rate k_θ / k_v whatever the speed.
     speed_now = np.maximum(np.abs(state.last_v), options.creep_speed)
-    k_y = np.minimum(options.axis_rate / speed_now, options.axis_gain_max)
+    axis_rate = options.axis_rate_share * gains.k_theta / gains.k_v
+    k_y = np.minimum(axis_rate / speed_now, options.axis_gain_max)
     # Inside the paper's Ω_l the offset is already small and the heading is what is left: (25) exactly.
     fade = np.clip((nav.rho - 0.5 * gains.eps_p) / (0.5 * gains.eps_p), 0.0, 1.0)
     toward_axis = fade * np.arctan(k_y * y_frame)
@@ -290,14 +300,32 @@ def robust_update(
     v_frame = _where(local, v_local, v_frame)
     delta_frame = _where(local, steer_local(nav_axis, v_frame, gains), steer_global(nav_c, v_frame, gains))
     delta_frame = np.clip(delta_frame, -gains.delta_max, gains.delta_max)
+    # Pivot: a target far to the side or behind is turned towards nearly on the spot, at full lock (the body
+    # moves at v cos δ ≈ 0.09 v); the wheel turns first, with the truck standing, then drives.
+    alpha_c = nav_c.alpha
+    was_pivot = np.asarray(state.pivot, dtype=bool)
+    pivot = ~local & _where(
+        was_pivot, np.greater(np.abs(alpha_c), options.pivot_exit), np.greater(np.abs(alpha_c), options.pivot_enter)
+    )
+    lock = -np.sign(alpha_c) * gains.delta_max
+    wheel_frame = frame_sign * np.asarray(odo[1])
+    locked = np.greater(wheel_frame * np.sign(lock), options.pivot_lock * gains.delta_max)
+    delta_frame = _where(pivot, lock, delta_frame)
+    v_frame = _where(pivot, _where(locked, options.pivot_speed, 0.0), v_frame)
+    # Steering-rate awareness: while the wheel is far from the angle the law asks for, drive slower (the steering
+    # motor turns at a limited rate; at full speed the truck would swing through its heading meanwhile).
+    steer_gap = np.abs(delta_frame - frame_sign * np.asarray(odo[1]))
+    v_frame = _where(
+        pivot, v_frame, v_frame * np.clip(1.0 - steer_gap / options.steer_gap_band, options.steer_gap_floor, 1.0)
+    )
     v = frame_sign * v_frame
     delta = frame_sign * delta_frame
 
     # -- phases ------------------------------------------------------------------------------------------------
     settled_before = phase == PHASE_SETTLED
-    inside = np.less(to_goal.rho, options.settle_position) & np.less(np.abs(to_goal.theta_e), options.settle_heading)
-    outside_release = np.greater(to_goal.rho, options.release * options.settle_position) | np.greater(
-        np.abs(to_goal.theta_e), options.release * options.settle_heading
+    inside = np.less(to_goal.rho, settle_p) & np.less(np.abs(to_goal.theta_e), settle_h)
+    outside_release = np.greater(to_goal.rho, options.release * settle_p) | np.greater(
+        np.abs(to_goal.theta_e), options.release * settle_h
     )
     settle_time = _where(inside & ~staging, np.add(state.settle_time, dt), 0.0)
     stopped = np.equal(v, 0.0) & ~settled_before
@@ -349,8 +377,8 @@ def robust_update(
     in_goal_corridor = (
         np.less(nav_g.rho, options.corridor_length)
         & np.greater(nav_g.rho, 0.5 * np.asarray(state.staging_distance))
-        & np.less(np.abs(y_goal), 0.5 * options.corridor_lateral)
-        & np.less(np.abs(nav_g.theta_e), 0.5 * goal_room)
+        & np.less(np.abs(y_goal), options.staging_exit * options.corridor_lateral)
+        & np.less(np.abs(nav_g.theta_e), options.staging_exit * goal_room)
         & np.greater(np.cos(nav_g.phi), 0.0)
     )
     staging_reached = staging & (np.less(nav.rho, options.staging_reach) | in_goal_corridor)
@@ -367,8 +395,13 @@ def robust_update(
     reapproaches = _where(disturbed, 0, reapproaches)
 
     # -- actuator awareness: zero speed holds the steering; the steering command is rate limited ----------------
-    v = _where(settled, 0.0, v)
-    hold = np.equal(v, 0.0)
+    # Settled: the paper's drive law (11) on the distance along the heading, with the steering held, and exactly
+    # zero below the motor's deadband. A truck on its brake gets zero; one pushed by a constant speed error (the
+    # paper's section 4.1) is held against it a few millimetres off, as the hybrid holds it.
+    hold_v = frame_sign * gains.k_v * nav.rho * np.cos(nav.alpha)
+    hold_v = _where(np.abs(hold_v) >= options.drive_deadband, hold_v, 0.0)
+    v = _where(settled, hold_v, v)
+    hold = (np.equal(v, 0.0) | settled) & ~pivot  # a pivot turns the wheel with the truck standing
     step = options.steer_rate * dt
     delta = _where(hold, state.last_delta, np.clip(delta, state.last_delta - step, state.last_delta + step))
     changed = new_phase != phase
@@ -393,6 +426,7 @@ def robust_update(
         staging_side=side,
         staging_distance=distance,
         reapproaches=reapproaches,
+        pivot=pivot,
     )
     output = RobustOutput(
         v=v,
