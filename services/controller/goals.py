@@ -13,11 +13,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 from schemas import Goal, GoalReply, GoalStatus, Pose2D
-from services.controller.law import MODE_GLOBAL, MODE_LOCAL, Goal2D, LawState, initial_state, update, wrap_angle
-from services.controller.params import GAIN_SETS, ControlParams, Gains, Options, gain_set
+from services.controller.law import MODE_NAMES, Goal2D, LawState, initial_state, update, wrap_angle
+from services.controller.params import GAIN_SETS, ControlParams, Gains, Options, RobustOptions, gain_set
+from services.controller.robust import REASONS
 
 ControllerKind = Literal["hybrid", "global", "robust"]
-MODE_NAME = {MODE_GLOBAL: "global", MODE_LOCAL: "local"}
+MODE_NAME = dict(enumerate(MODE_NAMES))
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,7 @@ class ControllerConfig:
     controller: ControllerKind = "hybrid"
     gains: Gains = field(default_factory=lambda: gain_set("paper-experiment"))
     options: Options = field(default_factory=Options)
+    robust: RobustOptions = field(default_factory=RobustOptions)
     workspace: tuple[float, float, float, float] = (-100.0, 100.0, -100.0, 100.0)
     """x_min, x_max, y_min, y_max of reachable goals, m."""
     min_tolerance_position: float = 0.01
@@ -61,13 +63,14 @@ class ControllerConfig:
         else:
             raise ValueError(f"gains must be a set name ({', '.join(GAIN_SETS)}) or an object")
         options = Options(**data.pop("options", {}))
+        robust = RobustOptions(**data.pop("robust", {}))
         if "workspace" in data:
             data["workspace"] = tuple(float(v) for v in data["workspace"])
             if len(data["workspace"]) != 4:
                 raise ValueError("workspace must be [x_min, x_max, y_min, y_max]")
         if "controllers" in data:
             data["controllers"] = tuple(data["controllers"])
-        config = cls(vehicle=vehicle, gains=gains, options=options, **data)
+        config = cls(vehicle=vehicle, gains=gains, options=options, robust=robust, **data)
         if config.controller not in config.controllers:
             raise ValueError(f"controller {config.controller!r} is not among the allowed {config.controllers}")
         return config
@@ -106,6 +109,8 @@ class ActiveGoal:
     law: LawState = field(default_factory=initial_state)
     inside_since: int | None = None
     succeeded: bool = False
+    reason_code: int = 0
+    """The robust controller's last reported phase-change reason."""
 
 
 @dataclass(frozen=True)
@@ -185,7 +190,10 @@ class GoalTracker:
         return []
 
     # -- poses -----------------------------------------------------------------------------------------------
-    def on_pose(self, pose: Pose2D, now: int) -> tuple[Output, list[GoalStatus]]:
+    def on_pose(
+        self, pose: Pose2D, now: int, odometry: tuple[float, float] | None = None
+    ) -> tuple[Output, list[GoalStatus]]:
+        """The command for this pose; ``odometry`` (wheel speed, steering angle) feeds the robust pose filter."""
         self.last_pose = pose
         if self.estop:
             return self._hold("stopped", "e-stop engaged"), []
@@ -204,11 +212,17 @@ class GoalTracker:
             Goal2D(goal.x, goal.y, goal.theta, (goal.tolerance_position, goal.tolerance_heading)),
             active.params,
             self.config.control_period,
+            odometry,
         )
         nav = cmd.nav
         mode = MODE_NAME.get(int(cmd.mode), "global")
         reason = ""
-        if mode != self.last_mode and self.last_mode in MODE_NAME.values():
+        if active.law.robust is not None:
+            code = int(active.law.robust.reason)
+            if code != active.reason_code:
+                active.reason_code = code
+                reason = f"{self.last_mode} → {mode}: {REASONS[code]}"
+        elif mode != self.last_mode and self.last_mode in MODE_NAME.values():
             reason = f"{self.last_mode} → {mode}: " + ("entered Ω_l" if mode == "local" else "left Ω_l")
         self.last_mode = mode
         out = Output(
@@ -264,6 +278,7 @@ class GoalTracker:
             goal.controller or self.config.controller,
             self.config.gains,
             self.config.options,
+            self.config.robust,
         )
         self.active = ActiveGoal(goal, accepted_at, now, params)
         self.last_mode = "stopped"

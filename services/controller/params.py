@@ -83,9 +83,20 @@ class RobustOptions:
     """|α| beyond which the truck pivots at full lock towards its target, rad ..."""
     pivot_exit: float = 0.8
     """... until |α| is below this, rad."""
+    pivot_enter_staging: float = 0.6
+    """On the way to the staging pose, the truck pivots to face it when it is further off than this, rad ..."""
+    pivot_exit_staging: float = 0.1
+    """... until within this, rad; and within ``staging_align_radius`` of it, pivots to the goal's heading when
+    further off than ``staging_heading``."""
+    staging_align_radius: float = 0.25
+    staging_heading: float = 0.2
     pivot_lock: float = 0.9
     """The pivot drives once the wheel is past this share of the steering stop."""
-    pivot_speed: float = 0.5
+    pivot_speed: float = 0.8
+    pivot_gain: float = 3.0
+    """... and at most this × the heading still to turn, m/s per rad."""
+    unwind_tolerance: float = 0.15
+    """After a pivot the truck stands until its wheel is this close to the angle the next leg asks for, rad."""
     """Wheel speed while pivoting, m/s."""
     carrot_distance: float = 2.0
     """The global law steers to the point this far ahead on the target's axis (0: to the target itself), m."""
@@ -136,7 +147,8 @@ class RobustOptions:
     """... if its lateral offset is below this (else it re-approaches from the staging pose), m."""
     staging_exit: float = 0.5
     """On the way to the staging pose, the goal is approached once inside this share of its corridor."""
-    staging_reach: float = 0.1
+    direction_margin: float = 0.3
+    """The staging leg drives in reverse when the staging pose is behind by more than π/2 + this, rad."""
     staging_timeout: float = 40.0
     max_reapproaches: int = 20
     settle_position: float = 0.005

@@ -99,6 +99,7 @@ class RobustState:
     """How far from the goal the current staging pose is, m."""
     reapproaches: Array = 0
     pivot: Array = False
+    unwind: Array = False
 
 
 def robust_initial_state(shape: tuple[int, ...] = ()) -> RobustState:
@@ -125,6 +126,7 @@ def robust_initial_state(shape: tuple[int, ...] = ()) -> RobustState:
         staging_distance=zeros,
         reapproaches=np.zeros(shape, dtype=np.int64),
         pivot=false,
+        unwind=false,
     )
 
 
@@ -276,9 +278,11 @@ def robust_update(
     )
     corridor = _where(was_local, stay_corridor, in_corridor)
     local = corridor & ~staging
-    # k_y scheduled with the speed (k_y = rate / |v|, at most ``axis_gain_max``): the lateral offset decays at
+    # k_y scheduled with the planned speed (k_y = rate / |v|, at most ``axis_gain_max``): the lateral offset decays at
     # a share of the heading loop's rate k_θ / k_v whatever the speed.
-    speed_now = np.maximum(np.abs(state.last_v), options.creep_speed)
+    speed_now = np.clip(
+        options.local_speed_gain * nav.rho * np.abs(np.cos(nav.alpha)), options.creep_speed, gains.v_max
+    )
     axis_rate = options.axis_rate_share * gains.k_theta / gains.k_v
     k_y = np.minimum(axis_rate / speed_now, options.axis_gain_max)
     # Inside the paper's Ω_l the offset is already small and the heading is what is left: (25) exactly.
@@ -300,18 +304,44 @@ def robust_update(
     v_frame = _where(local, v_local, v_frame)
     delta_frame = _where(local, steer_local(nav_axis, v_frame, gains), steer_global(nav_c, v_frame, gains))
     delta_frame = np.clip(delta_frame, -gains.delta_max, gains.delta_max)
-    # Pivot: a target far to the side or behind is turned towards nearly on the spot, at full lock (the body
-    # moves at v cos δ ≈ 0.09 v); the wheel turns first, with the truck standing, then drives.
-    alpha_c = nav_c.alpha
+    # The staging leg: rotate, translate, rotate (the quick way for a truck that turns nearly on the spot):
+    # pivot to face the staging pose (forwards or in reverse, whichever is nearer), drive to it, pivot to the
+    # heading of the goal's approach.
+    s_bearing = np.arctan2(np.subtract(sy, ey), np.subtract(sx, ex))
+    fwd_err, rev_err = _wrap(s_bearing - et), _wrap(s_bearing - et - np.pi)
+    margin = 0.5 * np.pi + options.direction_margin
+    was_rev = np.asarray(state.reverse, dtype=bool)
+    rho_s = np.hypot(np.subtract(sx, ex), np.subtract(sy, ey))
+    align_err = _wrap(np.subtract(gt, et))  # the body's heading at the goal is the goal's, either way of travel
+    aligning = staging & np.less(rho_s, options.staging_align_radius)
+    rev_s = _where(was_rev, np.less(np.abs(rev_err), margin), np.greater(np.abs(fwd_err), margin))
+    rev_s = _where(aligning, was_rev, rev_s)  # turning on the spot: keep the frame (no wheel swing across)
+    translate_err = _where(rev_s, rev_err, fwd_err)
+    v_s = np.minimum(np.minimum(np.sqrt(2.0 * options.braking * rho_s), gains.v_max), options.speed_gain * rho_s)
+    v_s = _where(aligning, 0.0, np.maximum(v_s, options.creep_speed))
+    delta_s = -np.arctan(2.0 * gains.l * np.sin(translate_err) / np.maximum(rho_s, 0.05))
+    reverse = _where(staging, rev_s, reverse)
+    frame_sign = _where(reverse, -1.0, 1.0)
+    v_frame = _where(staging, v_s, v_frame)
+    delta_frame = _where(staging, np.clip(delta_s, -gains.delta_max, gains.delta_max), delta_frame)
+    # Pivot at full lock (the body moves at v cos δ ≈ 0.09 v): towards a target behind on the approach, and on
+    # the staging leg as above. The wheel turns first, with the truck standing, then drives.
+    turn_error = _where(staging, _where(aligning, align_err, translate_err), nav_c.alpha)  # > 0: heading grows
+    enter = _where(staging, _where(aligning, options.staging_heading, options.pivot_enter_staging), options.pivot_enter)
+    leave = _where(staging, options.pivot_exit_staging, options.pivot_exit)
     was_pivot = np.asarray(state.pivot, dtype=bool)
-    pivot = ~local & _where(
-        was_pivot, np.greater(np.abs(alpha_c), options.pivot_exit), np.greater(np.abs(alpha_c), options.pivot_enter)
-    )
-    lock = -np.sign(alpha_c) * gains.delta_max
+    pivot = ~local & _where(was_pivot, np.greater(np.abs(turn_error), leave), np.greater(np.abs(turn_error), enter))
+    lock = -np.sign(turn_error) * gains.delta_max
     wheel_frame = frame_sign * np.asarray(odo[1])
     locked = np.greater(wheel_frame * np.sign(lock), options.pivot_lock * gains.delta_max)
+    # After a pivot the wheel comes back from the lock with the truck standing, before the next leg drives.
+    unwind = ~pivot & (was_pivot | np.asarray(state.unwind, dtype=bool))
+    unwind = unwind & np.greater(np.abs(wheel_frame - delta_frame), options.unwind_tolerance)
     delta_frame = _where(pivot, lock, delta_frame)
-    v_frame = _where(pivot, _where(locked, options.pivot_speed, 0.0), v_frame)
+    # The pivot slows as the heading comes round (ω ≈ 0.8 v / l at the lock), so it stops where it should.
+    pivot_v = np.clip(options.pivot_gain * np.abs(turn_error), options.creep_speed, options.pivot_speed)
+    v_frame = _where(pivot, _where(locked, pivot_v, 0.0), _where(unwind, 0.0, v_frame))
+    aligned = aligning & ~pivot & np.less(np.abs(align_err), options.staging_heading)
     # Steering-rate awareness: while the wheel is far from the angle the law asks for, drive slower (the steering
     # motor turns at a limited rate; at full speed the truck would swing through its heading meanwhile).
     steer_gap = np.abs(delta_frame - frame_sign * np.asarray(odo[1]))
@@ -328,7 +358,7 @@ def robust_update(
         np.abs(to_goal.theta_e), options.release * settle_h
     )
     settle_time = _where(inside & ~staging, np.add(state.settle_time, dt), 0.0)
-    stopped = np.equal(v, 0.0) & ~settled_before
+    stopped = np.equal(v, 0.0) & ~settled_before & ~pivot & ~unwind
     stopped_time = _where(stopped, np.add(state.stopped_time, dt), 0.0)
     phase_time = np.add(state.phase_time, dt)
 
@@ -340,7 +370,12 @@ def robust_update(
 
     on_goal_target = ~staging & ~settled_before
     heading_bad = on_goal_target & ~local & np.less(to_goal.rho, options.reapproach_radius)
-    stuck = on_goal_target & np.greater_equal(stopped_time, options.stop_wait) & ~inside
+    stuck = (
+        on_goal_target
+        & np.greater_equal(stopped_time, options.stop_wait)
+        & ~inside
+        & np.less(to_goal.rho, options.reapproach_radius)
+    )
     goal_frame_x = to_goal.rho * np.cos(to_goal.phi + np.pi)  # the truck's position along the goal's axis
     off_axis = (
         on_goal_target
@@ -381,7 +416,7 @@ def robust_update(
         & np.less(np.abs(nav_g.theta_e), options.staging_exit * goal_room)
         & np.greater(np.cos(nav_g.phi), 0.0)
     )
-    staging_reached = staging & (np.less(nav.rho, options.staging_reach) | in_goal_corridor)
+    staging_reached = staging & (aligned | in_goal_corridor)
     staging_late = staging & ~staging_reached & np.greater(phase_time, options.staging_timeout)
     new_phase = _where(staging & ~staging_reached & ~staging_late, PHASE_STAGING, new_phase)
     reason = _where(staging_reached, REASON_ON_STAGING, _where(staging_late, REASON_STAGING_TIMEOUT, reason))
@@ -401,7 +436,7 @@ def robust_update(
     hold_v = frame_sign * gains.k_v * nav.rho * np.cos(nav.alpha)
     hold_v = _where(np.abs(hold_v) >= options.drive_deadband, hold_v, 0.0)
     v = _where(settled, hold_v, v)
-    hold = (np.equal(v, 0.0) | settled) & ~pivot  # a pivot turns the wheel with the truck standing
+    hold = (np.equal(v, 0.0) | settled) & ~pivot & ~unwind  # these turn the wheel with the truck standing
     step = options.steer_rate * dt
     delta = _where(hold, state.last_delta, np.clip(delta, state.last_delta - step, state.last_delta + step))
     changed = new_phase != phase
@@ -427,6 +462,7 @@ def robust_update(
         staging_distance=distance,
         reapproaches=reapproaches,
         pivot=pivot,
+        unwind=unwind,
     )
     output = RobustOutput(
         v=v,

@@ -13,6 +13,7 @@ from dataclasses import asdict
 from typing import Any
 
 from schemas import (
+    ActuatorFeedback,
     ControllerParams,
     ControllerState,
     DriveCommand,
@@ -27,7 +28,7 @@ from schemas import (
     decode,
     now_ns,
 )
-from schemas.keys import CMD, ESTOP, GOAL, GOAL_CANCEL, GOAL_STATUS, PARAMS, POSE, STATE
+from schemas.keys import CMD, ESTOP, FEEDBACK, GOAL, GOAL_CANCEL, GOAL_STATUS, PARAMS, POSE, STATE
 from services.common.runtime import ServiceRuntime
 from services.controller.goals import ControllerConfig, GoalTracker, Output
 
@@ -52,12 +53,15 @@ class ControllerService:
         self.last_pose_time = clock()
         self.last_pose_stamp = 0
         self.stale_sent = False
+        self.odometry: tuple[float, float, int] | None = None
+        """The PLC's last wheel speed and steering angle, and when they came (the robust mode's pose filter)."""
         self._lock = threading.Lock()
 
     def run(self) -> None:
         rt = self.runtime
         rt.subscribe(POSE, self.on_pose)
         rt.subscribe(ESTOP, self.on_estop)
+        rt.subscribe(FEEDBACK, self.on_feedback)
         rt.declare(rt.session.declare_queryable(rt.key(GOAL), self.on_goal_query))
         rt.declare(rt.session.declare_queryable(rt.key(GOAL_CANCEL), self.on_cancel_query))
         g = self.config.gains
@@ -85,6 +89,7 @@ class ControllerService:
         """The controller's settings, so every recording carries the parameters it ran with."""
         settings: dict[str, float | str | bool] = {f"gains.{k}": v for k, v in asdict(self.config.gains).items()}
         settings |= {f"options.{k}": v for k, v in asdict(self.config.options).items()}
+        settings |= {f"robust.{k}": v for k, v in asdict(self.config.robust).items()}
         for name in ("pose_timeout", "abort_after", "success_dwell", "goal_timeout", "control_period"):
             settings[name] = getattr(self.config, name)
         self.runtime.publish(
@@ -106,8 +111,17 @@ class ControllerService:
             self.last_pose_time = self.clock()
             self.last_pose_stamp = message.stamp
             self.stale_sent = False
-            out, statuses = self.tracker.on_pose(message, now)
+            odometry = None
+            if self.odometry is not None and (now - self.odometry[2]) / 1e9 <= self.config.pose_timeout:
+                odometry = self.odometry[:2]
+            out, statuses = self.tracker.on_pose(message, now, odometry)
             self._emit(out, statuses, now)
+
+    def on_feedback(self, message: Message, key: str) -> None:
+        assert isinstance(message, ActuatorFeedback)
+        if message.vehicle == self.config.vehicle:
+            with self._lock:
+                self.odometry = (message.v, message.delta, message.stamp)
 
     def watch(self) -> None:
         """Zero command at once when poses stop; abort the goal after the grace period."""
@@ -184,7 +198,7 @@ class ControllerService:
     def _emit(self, out: Output, statuses: list[GoalStatus], now: int) -> None:
         gains = self.config.gains
         self.seq += 1
-        mode = out.mode if out.mode in ("global", "local", "settled", "stopped") else "stopped"
+        mode = out.mode if out.mode in ("global", "local", "settled", "staging", "stopped") else "stopped"
         cmd = DriveCommand(
             stamp=now,
             vehicle=self.config.vehicle,

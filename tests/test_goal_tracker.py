@@ -1,0 +1,65 @@
+"""The controller's goal lifecycle as pure logic, driven by a simulated truck (no bus): the robust mode's phase
+changes come out with their reasons, the odometry reaches its filter, and the goal succeeds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from schemas import Goal, Pose2D
+from services.controller.goals import ControllerConfig, GoalTracker
+from sim.motors import MotorLimits, MotorState, motors_step
+from sim.plant import kinematics_step
+
+NS = 1_000_000_000
+
+
+def drive(tracker: GoalTracker, start: tuple[float, float, float], seconds: float, seed: int = 0) -> list[str]:
+    """Close the loop at 10 Hz through the motor model with NAV200-level noise; the reasons published."""
+    rng = np.random.default_rng(seed)
+    x, y, theta = start
+    motors, limits = MotorState(), MotorLimits()
+    reasons = []
+    for k in range(round(seconds * 10)):
+        now = k * NS // 10 + NS
+        pose = Pose2D(
+            stamp=now,
+            x=x + rng.normal(0.0, 0.008),
+            y=y + rng.normal(0.0, 0.008),
+            theta=math.remainder(theta + rng.normal(0.0, math.radians(0.1)), math.tau),
+            quality=100,
+            reflectors=6,
+            source="sim",
+        )
+        out, statuses = tracker.on_pose(pose, now, (float(motors.v), float(motors.delta)))
+        if out.reason and (not reasons or reasons[-1] != out.reason):
+            reasons.append(out.reason)
+        for status in statuses:
+            reasons.append(f"status {status.state}")
+        for _ in range(10):
+            motors = motors_step(motors, out.v, out.delta, limits)
+            x, y, theta = (float(v) for v in kinematics_step(x, y, theta, motors.v, motors.delta, 0.01))
+    return reasons
+
+
+def test_a_robust_goal_abeam_goes_via_the_staging_pose_and_succeeds_with_the_reasons_published() -> None:
+    tracker = GoalTracker(ControllerConfig(vehicle="f1", controller="robust"))
+    goal = Goal(stamp=NS, goal_id="g1", vehicle="f1", x=0.0, y=0.0, theta=0.0, tolerance_position=0.01,
+                tolerance_heading=0.005)  # fmt: skip
+    reply, _ = tracker.submit(goal, NS)
+    assert reply.accepted
+    reasons = drive(tracker, (0.0, -3.0, math.pi / 2), 60.0)
+    assert any("off the goal's approach cone" in r for r in reasons), reasons
+    assert any("on the staging pose" in r for r in reasons), reasons
+    assert "status succeeded" in reasons and reasons[-1] == "idle", reasons
+    assert tracker.last_pose is not None
+    assert math.hypot(tracker.last_pose.x, tracker.last_pose.y) < 0.04  # measured (8 mm noise)
+
+
+def test_hybrid_mode_changes_still_name_omega_l() -> None:
+    tracker = GoalTracker(ControllerConfig(vehicle="f1", controller="hybrid"))
+    goal = Goal(stamp=NS, goal_id="g1", vehicle="f1", x=0.0, y=0.0, theta=0.0)
+    tracker.submit(goal, NS)
+    reasons = drive(tracker, (-3.0, 0.5, 0.0), 40.0)
+    assert any("entered Ω_l" in r for r in reasons), reasons
