@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from services.controller.estimator import filter_pose
 from services.controller.law import (
     MODE_LOCAL,
     MODE_SETTLED,
@@ -17,8 +18,10 @@ from services.controller.law import (
     initial_state,
     update,
 )
+from services.controller.manoeuvres import staging_pose
 from services.controller.params import ControlParams, RobustOptions, gain_set
-from services.controller.robust import (
+from services.controller.robust import robust_update
+from services.controller.robust_state import (
     PHASE_LOCAL,
     PHASE_SETTLED,
     PHASE_STAGING,
@@ -28,10 +31,7 @@ from services.controller.robust import (
     REASON_OFF_AXIS,
     REASONS,
     RobustState,
-    filter_pose,
     robust_initial_state,
-    robust_update,
-    staging_pose,
 )
 from sim.closed_loop import simulate, simulate_batch
 from sim.scenarios import scenario

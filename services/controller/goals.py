@@ -15,7 +15,7 @@ from typing import Any, Literal
 from schemas import Goal, GoalReply, GoalStatus, Pose2D
 from services.controller.law import MODE_NAMES, Goal2D, LawState, initial_state, update, wrap_angle
 from services.controller.params import GAIN_SETS, ControlParams, Gains, Options, RobustOptions, gain_set
-from services.controller.robust import REASONS
+from services.controller.robust_state import REASONS
 
 ControllerKind = Literal["hybrid", "global", "robust"]
 MODE_NAME = dict(enumerate(MODE_NAMES))
