@@ -103,4 +103,4 @@ class ControllerParams(Message):
     stamp: Stamp
     vehicle: VehicleId
     controller: Name
-    settings: dict[Name, float | str | bool] = Field(default_factory=dict, max_length=64)
+    settings: dict[Name, float | str | bool] = Field(default_factory=dict, max_length=256)

@@ -75,6 +75,7 @@ class Metrics:
         self.tail_start = scenario.steps - round(scenario.tail_window / scenario.control_period)
         zeros: Callable[[], Any] = (lambda: np.zeros(shape)) if shape else (lambda: 0.0)
         self.tail_variation: Any = zeros()
+        self.tail_speed: Any = zeros()
         self.local_steps: Any = zeros()
         self.switches: Any = zeros()
         self.last_outside: Any = zeros()
@@ -85,6 +86,8 @@ class Metrics:
         local = np.equal(command.mode, MODE_LOCAL)
         if self.previous_delta is not None and k >= self.tail_start:
             self.tail_variation = self.tail_variation + np.abs(command.delta - self.previous_delta)
+        if k >= self.tail_start:
+            self.tail_speed = np.maximum(self.tail_speed, np.abs(command.v))
         if self.previous_local is not None:
             self.switches = self.switches + (local != self.previous_local)
         self.local_steps = self.local_steps + local
@@ -104,6 +107,7 @@ class Metrics:
             "error_position": err_p,
             "error_orientation": err_h,
             "steering_variation_tail": self.tail_variation,
+            "speed_tail_max": self.tail_speed,
             "local_fraction": self.local_steps / self.scenario.steps,
             "switches": self.switches,
             "converged": converged,
@@ -186,6 +190,7 @@ class RunResult:
             "final": {"x": float(m["final_x"]), "y": float(m["final_y"]), "theta": float(m["final_theta"])},
             "error": {"position": float(m["error_position"]), "orientation": float(m["error_orientation"])},
             "steering_variation_tail": float(m["steering_variation_tail"]),
+            "speed_tail_max": float(m["speed_tail_max"]),
             "local_fraction": float(m["local_fraction"]),
             "switches": int(m["switches"]),
             "duration": self.scenario.duration,

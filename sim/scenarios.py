@@ -90,9 +90,11 @@ SCENARIOS: dict[str, Scenario] = {
         duration=120.0,
         starts=ring_starts(),
         start=ring_starts()[0],
+        tolerance=(0.01, 0.005),
         description=(
             f"Start poses on a ring around the goal: distances {RING_DISTANCES} m × {RING_BEARINGS} bearings × "
-            f"{RING_HEADINGS} headings; experiment gains, limits, noise and motors; 120 s."
+            f"{RING_HEADINGS} headings; experiment gains, limits, noise and motors; 120 s; at the goal within "
+            "0.01 m and 0.005 rad on ground truth."
         ),
     ),
 }

@@ -153,7 +153,7 @@ def test_tune_prints_thresholds_from_the_inequalities(capsys: pytest.CaptureFixt
 
 
 def test_paper_writes_figures_metrics_and_claims(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    code, out, _ = run_cli(capsys, "paper", "--out", str(tmp_path), "--runs", "20")
+    code, out, _ = run_cli(capsys, "paper", "--out", str(tmp_path), "--runs", "20", "--ring-seeds", "1")
     assert str(tmp_path / "paper.md") in out
     assert code == 0
     for name in (
@@ -180,8 +180,14 @@ def test_paper_writes_figures_metrics_and_claims(capsys: pytest.CaptureFixture[s
     assert (
         ring["ring/robust"]["success_rate"] > ring["ring/hybrid"]["success_rate"] > ring["ring/global"]["success_rate"]
     )
+    assert ring["ring/robust"]["success_rate"] == 1.0 and ring["ring/robust"]["at_rest"]["share"] == 1.0
+    for name, pair in data["steadiness"].items():
+        assert pair["robust"]["steering_variation_tail"] <= pair["hybrid"]["steering_variation_tail"] + 1e-9, name
+    assert all(pair["robust"]["converged"] for pair in data["hard_cases"].values())
+    for name in ("robust_goal_behind_paths.png", "robust_goal_abeam_inputs.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
     text = (tmp_path / "paper.md").read_text()
-    assert "| paper's claim" in text and "ring" in text
+    assert "| paper's claim" in text and "ring" in text and "### Hard cases" in text
 
 
 def test_console_script_entry_point_runs() -> None:

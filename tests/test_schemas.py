@@ -284,3 +284,13 @@ def test_liveliness_keys_carry_no_model_and_root_is_configurable() -> None:
     assert len(names) == len(set(names))
     with pytest.raises(ValueError, match="invalid vehicle id"):
         KEY_TABLE[0].key("Not Valid")
+
+
+def test_controller_params_carry_every_setting_a_controller_publishes() -> None:
+    from schemas import ControllerParams
+    from services.controller.goals import ControllerConfig
+    from services.controller.service import controller_params
+
+    message = controller_params(ControllerConfig(vehicle="f1", controller="robust"), 1)
+    assert "robust.creep_speed" in message.settings and "gains.k_v" in message.settings
+    assert ControllerParams.model_validate_json(message.to_json()) == message

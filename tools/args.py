@@ -37,6 +37,17 @@ def parse_float(text: str) -> float:
     return value
 
 
+def parse_tolerance(text: str) -> tuple[float, float]:
+    """``M,RAD`` (``deg`` suffix allowed on RAD), both > 0."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"tolerance {text!r} must be M,RAD (example: 0.02,1deg)")
+    position, heading = parse_float(parts[0]), parse_angle(parts[1])
+    if position <= 0 or heading <= 0:
+        raise argparse.ArgumentTypeError("tolerances must be > 0")
+    return position, heading
+
+
 def positive_float(text: str) -> float:
     value = parse_float(text)
     if value <= 0:

@@ -149,8 +149,8 @@ def run(args: argparse.Namespace) -> int:
     rows = summary["vehicles"].values()
     if any(row["state"] != "succeeded" for row in rows):
         print(
-            "\nA goal that ends outside its tolerance is reported, not hidden: the paper's laws can leave the "
-            "heading off at rest (the robust mode's open work)."
+            "\nA goal that ends outside its tolerance is reported, not hidden: the paper's hybrid law can leave "
+            "the heading off at rest (the robust mode arrives; see forkfleet paper)."
         )
     # The demo succeeds when the stack ran end to end: every goal reached a final state, recorded and converted.
     complete = all(row["state"] in ("succeeded", "aborted", "canceled") for row in rows)

@@ -3,7 +3,13 @@
 Examples::
 
     forkfleet montecarlo --scenario paper-experiment --runs 10000 --seed 1
+    forkfleet montecarlo --scenario ring --controller robust --runs 2592   # 864 starts x 3 noise seeds
     forkfleet montecarlo --scenario ring --controller global --json
+
+Time to goal is compared with a budget per run: 1.5 x the straight-line distance at the speed limit plus a
+turning allowance (``--turn-allowance``, default 15 s: up to 2 pi of heading change at full lock and the
+truck's top speed, 0.83 rad/s, 7.6 s; four lock-to-lock wheel swings at 1.2 rad/s, 4.9 s; the final 0.1 m
+and the stop, 2.5 s).
 """
 
 from __future__ import annotations
@@ -17,10 +23,14 @@ from typing import Any
 import numpy as np
 
 from sim.closed_loop import BatchResult, simulate_batch
-from tools.args import positive_int
+from tools.args import non_negative_float, positive_int
 from tools.simulate import add_scenario_arguments, scenario_from_args
 
 PERCENTILES = (50, 90, 99, 100)
+TURN_ALLOWANCE = 15.0
+"""s; see the module docstring."""
+REST_STEERING = 0.01
+"""rad over the last 10 s: at rest, the steering varies by no more than this."""
 
 
 def _percentiles(values: np.ndarray) -> dict[str, float] | None:
@@ -30,10 +40,18 @@ def _percentiles(values: np.ndarray) -> dict[str, float] | None:
     return {f"p{p}": float(np.percentile(values, p)) for p in PERCENTILES}
 
 
-def summarize(batch: BatchResult, wall_time: float) -> dict[str, Any]:
-    """Success rate, error and time-to-goal percentiles, failure classes and throughput of a batch."""
+def summarize(batch: BatchResult, wall_time: float, turn_allowance: float = TURN_ALLOWANCE) -> dict[str, Any]:
+    """Success rate, error and time-to-goal percentiles, failure classes, rest, time budget and throughput."""
     m = batch.metrics
     s = batch.scenario
+    distance = np.hypot(batch.starts[:, 0] - s.goal[0], batch.starts[:, 1] - s.goal[1])
+    straight = distance / s.params.gains.v_max
+    budget = 1.5 * straight + turn_allowance
+    ttg = m["time_to_goal"]
+    done = np.isfinite(ttg)
+    at_rest = (
+        m["converged"].astype(bool) & (m["speed_tail_max"] == 0.0) & (m["steering_variation_tail"] <= REST_STEERING)
+    )
     tol_p, tol_h = s.tolerance
     converged = m["converged"].astype(bool)
     position_ok = m["error_position"] <= tol_p
@@ -55,6 +73,19 @@ def summarize(batch: BatchResult, wall_time: float) -> dict[str, Any]:
         "error_orientation": _percentiles(m["error_orientation"]),
         "time_to_goal": _percentiles(m["time_to_goal"]),
         "steering_variation_tail": _percentiles(m["steering_variation_tail"]),
+        "at_rest": {
+            "share": float(at_rest.mean()),
+            "definition": f"at the goal, commanded speed exactly 0 and Σ|Δδ| ≤ {REST_STEERING} rad over the last "
+            f"{s.tail_window:g} s",
+        },
+        "time_budget": {
+            "turn_allowance": turn_allowance,
+            "straight_line_p50": float(np.median(straight)),
+            "budget_p50": float(np.median(budget)),
+            "time_to_goal_p50": float(np.median(ttg[done])) if done.any() else None,
+            "within_budget": float(np.mean(done & (np.nan_to_num(ttg, nan=np.inf) <= budget))),
+            "longest": float(np.max(ttg[done])) if done.any() else None,
+        },
         "wall_time": wall_time,
         "vehicle_steps": vehicle_steps,
         "vehicle_steps_per_second": vehicle_steps / wall_time if wall_time > 0 else None,
@@ -66,7 +97,12 @@ def run_batch(batch_args: argparse.Namespace) -> tuple[BatchResult, dict[str, An
     runs = batch_args.runs or (len(s.starts) if s.starts else 1000)
     started = time.perf_counter()
     batch = simulate_batch(s, runs, seed=batch_args.seed)
-    return batch, summarize(batch, time.perf_counter() - started)
+    allowance = getattr(batch_args, "turn_allowance", TURN_ALLOWANCE)
+    return batch, summarize(batch, time.perf_counter() - started, allowance)
+
+
+def _num(value: float | None) -> str:
+    return "—" if value is None else f"{value:.1f}"
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -77,6 +113,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         return f"  {name} [{unit}]: " + ", ".join(f"{k} {v:.4g}" for k, v in values.items())
 
     tol = summary["tolerance"]
+    tb = summary["time_budget"]
     lines = [
         f"{summary['scenario']} ({summary['controller']}): {summary['runs']} runs, seed {summary['seed']}",
         f"  success {100 * summary['success_rate']:.1f} % (within {tol['position']} m and {tol['orientation']} rad)"
@@ -84,6 +121,10 @@ def format_summary(summary: dict[str, Any]) -> str:
         pct("error_position", "m"),
         pct("error_orientation", "rad"),
         pct("time_to_goal", "s"),
+        f"  at rest {100 * summary['at_rest']['share']:.1f} % ({summary['at_rest']['definition']})",
+        f"  time budget (1.5 x straight line at the speed limit + {tb['turn_allowance']:g} s turning): median "
+        f"time to goal {_num(tb['time_to_goal_p50'])} s against a median budget of {tb['budget_p50']:.1f} s; "
+        f"{100 * tb['within_budget']:.1f} % of runs within their budget; longest {_num(tb['longest'])} s",
         f"  wall time {summary['wall_time']:.2f} s, "
         f"{summary['vehicle_steps_per_second']:.3g} vehicle-steps/s (one step = one 100 ms control sample)",
     ]
@@ -97,6 +138,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     add_scenario_arguments(parser)
     parser.add_argument("--runs", type=positive_int, help="number of runs (ring: one per start pose)")
     parser.add_argument("--seed", type=int, default=0, help="batch seed; run i uses noise seed (SEED, i)")
+    parser.add_argument(
+        "--turn-allowance",
+        type=non_negative_float,
+        default=TURN_ALLOWANCE,
+        metavar="S",
+        help=f"time-to-goal budget: 1.5 x straight line at the speed limit + this (default {TURN_ALLOWANCE:g} s)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -60,11 +61,44 @@ def _figures(out: Path, pairs: dict[str, dict[str, RunResult]]) -> list[str]:
     return made
 
 
+HARD_CASES = {
+    "goal_behind": ((2.0, 0.0, 0.0), "goal 2 m behind"),
+    "goal_abeam": ((0.0, -3.0, 0.0), "goal abeam, 3 m to the left"),
+    "goal_1m_facing_away": ((-1.0, 0.0, math.pi), "goal at 1 m, truck facing away"),
+}
+STEADINESS = ("paper-sim-constant", "paper-sim-random", "paper-experiment")
+STEADINESS_DURATION = 60.0
+
+
+def _hard_cases(out: Path, seed: int) -> tuple[list[str], dict[str, Any]]:
+    """Hybrid beside robust on the hard cases of the ring (experiment gains, NAV200 noise, motors)."""
+    from tools.plots import plot_inputs, plot_path
+
+    made, summaries = [], {}
+    for name, (start, title) in HARD_CASES.items():
+        base = replace(scenario("ring"), starts=(), start=start)
+        results = [simulate(with_controller(base, c), seed=seed) for c in ("hybrid", "robust")]
+        summaries[name] = {r.scenario.params.controller: r.summary() for r in results}
+        plot_path(results, out / f"robust_{name}_paths.png", f"{title}: hybrid (28) left, robust right")
+        plot_inputs(results, out / f"robust_{name}_inputs.png", f"{title}: v and δ, hybrid left, robust right")
+        made += [f"robust_{name}_paths.png", f"robust_{name}_inputs.png"]
+    return made, summaries
+
+
+def _steadiness(seed: int) -> dict[str, Any]:
+    """The paper's section 4.1 scenarios (and the experiment) under the hybrid and the robust mode, 60 s each."""
+    result = {}
+    for name in STEADINESS:
+        base = replace(scenario(name), duration=max(STEADINESS_DURATION, scenario(name).duration))
+        result[name] = {c: simulate(with_controller(base, c), seed=seed).summary() for c in ("hybrid", "robust")}
+    return result
+
+
 def _ratio(a: float, b: float) -> float | None:
     return a / b if b > 0 else None
 
 
-def collect(runs: int, seed: int) -> dict[str, Any]:
+def collect(runs: int, seed: int, ring_seeds: int = 3) -> dict[str, Any]:
     """Every number that paper.md reports."""
     names = ("paper-sim-none", "paper-sim-random", "paper-sim-constant", "paper-experiment")
     pairs = {name: run_pair(name, seed) for name in names}
@@ -73,7 +107,7 @@ def collect(runs: int, seed: int) -> dict[str, Any]:
     for name, n in (("paper-sim-random", runs), ("paper-experiment", runs), ("ring", 0)):
         for c in RING_CONTROLLERS if name == "ring" else CONTROLLERS:
             s = with_controller(scenario(name), c)
-            count = n or len(s.starts)
+            count = n or len(s.starts) * ring_seeds
             started = time.perf_counter()
             batch = simulate_batch(s, count, seed=seed)
             batches[f"{name}/{c}"] = summarize(batch, time.perf_counter() - started)
@@ -96,6 +130,7 @@ def collect(runs: int, seed: int) -> dict[str, Any]:
         "constant_tail_ratio": _ratio(
             constant["hybrid"]["steering_variation_tail"], constant["global"]["steering_variation_tail"]
         ),
+        "steadiness": _steadiness(seed),
         "_pairs": pairs,
     }
 
@@ -169,30 +204,82 @@ def write_markdown(data: dict[str, Any], path: Path, figures: list[str]) -> None
         f"| Experiment under the global law alone (not in the paper) | error {_fmt(exp_g['error']['position'])} m / "
         f"{_fmt(exp_g['error']['orientation'])} rad | — |",
         "",
-        "## Known limits of the paper's law: the ring",
+        "## Known limits of the paper's law, and the `robust` mode: the ring",
         "",
         "Start poses at 1–6 m in 12 bearings × 12 headings around the goal, experiment gains, limits, NAV200 noise "
-        "and the motor model, 120 s (`forkfleet montecarlo --scenario ring`).",
+        f"and the motor model, 120 s, each start with {mc['ring/robust']['runs'] // 864} noise seed(s) "
+        f"(`forkfleet montecarlo --scenario ring --controller C --runs {mc['ring/robust']['runs']}`). At the goal "
+        "means within 0.01 m and 0.005 rad on ground truth at the end of the run; at rest means that and a "
+        "commanded speed of exactly 0 with Σ|Δδ| ≤ 0.01 rad over the last 10 s. The time budget of a run is 1.5 × "
+        f"its straight-line distance at the speed limit (1 m/s) + a turning allowance of "
+        f"{mc['ring/robust']['time_budget']['turn_allowance']:g} s (up to 2π of heading at full lock and top "
+        "speed, 7.6 s; four lock-to-lock wheel swings, 4.9 s; the last 0.1 m and the stop, 2.5 s).",
         "",
-        "| controller | reaches 0.02 m / 0.01 rad | fails on position only | on heading only | on both | "
-        "time to goal p50 / p90 [s] |",
-        "|---|---|---|---|---|---|",
+        "| controller | at the goal | fails on position only | heading only | both | at rest | "
+        "time to goal p50 / p90 / max [s] | median budget [s] | within budget |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for c in RING_CONTROLLERS:
         r = mc[f"ring/{c}"]
         f = r["failures"]
         ttg = r["time_to_goal"] or {}
+        tb = r["time_budget"]
         lines.append(
             f"| {c} | {100 * r['success_rate']:.1f} % of {r['runs']} | {f['position_only']} | {f['heading_only']} | "
-            f"{f['position_and_heading']} | {_fmt(ttg.get('p50'), 1)} / {_fmt(ttg.get('p90'), 1)} |"
+            f"{f['position_and_heading']} | {100 * r['at_rest']['share']:.1f} % | {_fmt(ttg.get('p50'), 1)} / "
+            f"{_fmt(ttg.get('p90'), 1)} / {_fmt(ttg.get('p100'), 1)} | {tb['budget_p50']:.1f} | "
+            f"{100 * tb['within_budget']:.1f} % |"
+        )
+    rob = mc["ring/robust"]
+    median_ok = (rob["time_budget"]["time_to_goal_p50"] or math.inf) <= rob["time_budget"]["budget_p50"]
+    lines += [
+        "",
+        "Where the paper's law fails: the drive law v = k_v ρ cos α vanishes when the goal is abeam (α = ±π/2), "
+        "the position converges long before the heading, so the truck comes to rest with a heading error, and a "
+        "goal behind the truck makes the law steer to the stop instead of reversing.",
+        "",
+        "The `robust` mode (`services/controller/robust.py`, beyond the paper) keeps the paper's laws and adds: a "
+        "pose estimate on the odometry (8 mm NAV200 noise is a docking tolerance); the direction of travel chosen "
+        "per goal; a speed floor out of the abeam stall; a corridor on the goal's axis where the local law (25) "
+        "runs on the heading error towards the axis; a staging pose on the axis, reached by pivoting at full lock, "
+        "driving, and pivoting again, for starts off the approach cone and for arrivals with the heading off; a "
+        "settled state (zero speed below the deadband, steering held); steering-rate and deadband awareness. "
+        f"Median time to goal {'is' if median_ok else 'is not'} within its budget "
+        f"({_fmt(rob['time_budget']['time_to_goal_p50'], 1)} s against {rob['time_budget']['budget_p50']:.1f} s): "
+        "most runs pay two pivots and the corridor's unhurried last metre, which the budget's allowance "
+        "does not fully cover.",
+        "",
+        "### Steadiness under the paper's disturbances (60 s runs)",
+        "",
+        "| scenario | hybrid: error, steering variation | robust: error, steering variation | robust no worse |",
+        "|---|---|---|---|",
+    ]
+    for name, pair in data["steadiness"].items():
+        h, r = pair["hybrid"], pair["robust"]
+        lines.append(
+            f"| {name} | {_fmt(h['error']['position'])} m / {_fmt(h['error']['orientation'])} rad, "
+            f"{_fmt(h['steering_variation_tail'], 6)} rad | {_fmt(r['error']['position'])} m / "
+            f"{_fmt(r['error']['orientation'])} rad, {_fmt(r['steering_variation_tail'], 6)} rad | "
+            f"{r['steering_variation_tail'] <= h['steering_variation_tail'] + 1e-9} |"
         )
     lines += [
         "",
-        "Where it fails: the drive law v = k_v ρ cos α vanishes when the goal is abeam (α = ±π/2) and the "
-        "position converges long before the heading, so the truck comes to rest with a heading error; a goal "
-        "behind the truck makes the law steer to the stop instead of reversing. The `robust` mode (beyond the "
-        "paper, in progress) chooses the direction of travel per goal, so it reverses onto goals behind; the abeam "
-        "stall and the heading left at rest are still open.",
+        "Under the constant speed error the settled robust truck is held against it by the drive law (11), a "
+        "little further off than the hybrid (it settles inside half the goal's tolerance, 0.025 m here).",
+        "",
+        "### Hard cases (hybrid beside robust)",
+        "",
+        "| case | hybrid: at the goal, error | robust: at the goal, error, time |",
+        "|---|---|---|",
+    ]
+    for name, pair in data["hard_cases"].items():
+        h, r = pair["hybrid"], pair["robust"]
+        lines.append(
+            f"| {HARD_CASES[name][1]} | {h['converged']}, {_fmt(h['error']['position'])} m / "
+            f"{_fmt(h['error']['orientation'])} rad | {r['converged']}, {_fmt(r['error']['position'])} m / "
+            f"{_fmt(r['error']['orientation'])} rad, {_fmt(r['time_to_goal'], 1)} s |"
+        )
+    lines += [
         "",
         "## Figures",
         "",
@@ -214,15 +301,20 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="Monte Carlo runs of the experiment scenario (default 1000)",
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--ring-seeds", type=positive_int, default=3, help="noise seeds per ring start pose (default 3)"
+    )
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    data = collect(args.runs, args.seed)
+    data = collect(args.runs, args.seed, args.ring_seeds)
     pairs = data.pop("_pairs")
     figures = _figures(out, pairs)
+    hard_figures, data["hard_cases"] = _hard_cases(out, args.seed)
+    figures += hard_figures
     (out / "paper.json").write_text(json.dumps(data, indent=2))
     write_markdown(data, out / "paper.md", figures)
     print(f"figures: {', '.join(str(out / f) for f in figures)}")

@@ -28,7 +28,7 @@ from sim.disturbances import (
     MeasurementNoise,
 )
 from sim.scenarios import SCENARIOS, scenario
-from tools.args import non_negative_float, parse_pose, positive_float
+from tools.args import non_negative_float, parse_pose, parse_tolerance, positive_float
 
 RAW_ARGV = True
 """``forkfleet sim serve ...`` runs the online simulator; anything else is an offline run."""
@@ -47,7 +47,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--controller",
         choices=("hybrid", "global", "robust"),
-        help="hybrid law (28), global (18), or robust (hybrid + direction choice, in progress)",
+        help="hybrid law (28), global (18), or robust (beyond the paper: arrives from any start pose)",
     )
     parser.add_argument("--gains", help="gain set: paper-sim or paper-experiment")
     parser.add_argument(
@@ -58,6 +58,9 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--start", type=parse_pose, metavar="X,Y,THETA", help="start pose (m, m, rad or deg)")
     parser.add_argument("--goal", type=parse_pose, metavar="X,Y,THETA", help="goal pose")
     parser.add_argument("--duration", type=positive_float, metavar="S", help="simulated time, s")
+    parser.add_argument(
+        "--tolerance", type=parse_tolerance, metavar="M,RAD", help="at the goal within this on ground truth"
+    )
     parser.add_argument("--noise", choices=sorted(NOISE_PRESETS), help="noise and disturbance preset")
     parser.add_argument("--ideal-actuators", action="store_true", help="no motor model")
     parser.add_argument("--hysteresis", type=non_negative_float, help="Ω_l hysteresis (option beyond the paper)")
@@ -87,6 +90,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         s = replace(s, goal=args.goal)
     if args.duration:
         s = replace(s, duration=args.duration)
+    if args.tolerance:
+        s = replace(s, tolerance=args.tolerance)
     if args.noise:
         measurement, disturbance = NOISE_PRESETS[args.noise]
         s = replace(s, measurement=measurement, disturbance=disturbance)

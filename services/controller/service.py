@@ -41,6 +41,16 @@ def _clip(value: float, limit: float) -> float:
     return max(-limit, min(limit, value))
 
 
+def controller_params(config: ControllerConfig, now: int) -> ControllerParams:
+    """Every setting the controller runs with, flattened (``gains.k_v``, ``robust.creep_speed``, ...)."""
+    settings: dict[str, float | str | bool] = {f"gains.{k}": v for k, v in asdict(config.gains).items()}
+    settings |= {f"options.{k}": v for k, v in asdict(config.options).items()}
+    settings |= {f"robust.{k}": v for k, v in asdict(config.robust).items()}
+    for name in ("pose_timeout", "abort_after", "success_dwell", "goal_timeout", "control_period"):
+        settings[name] = getattr(config, name)
+    return ControllerParams(stamp=now, vehicle=config.vehicle, controller=config.controller, settings=settings)
+
+
 class ControllerService:
     def __init__(
         self, config: ControllerConfig, runtime: ServiceRuntime, clock: Callable[[], float] = time.monotonic
@@ -87,17 +97,7 @@ class ControllerService:
 
     def publish_params(self) -> None:
         """The controller's settings, so every recording carries the parameters it ran with."""
-        settings: dict[str, float | str | bool] = {f"gains.{k}": v for k, v in asdict(self.config.gains).items()}
-        settings |= {f"options.{k}": v for k, v in asdict(self.config.options).items()}
-        settings |= {f"robust.{k}": v for k, v in asdict(self.config.robust).items()}
-        for name in ("pose_timeout", "abort_after", "success_dwell", "goal_timeout", "control_period"):
-            settings[name] = getattr(self.config, name)
-        self.runtime.publish(
-            PARAMS,
-            ControllerParams(
-                stamp=now_ns(), vehicle=self.config.vehicle, controller=self.config.controller, settings=settings
-            ),
-        )
+        self.runtime.publish(PARAMS, controller_params(self.config, now_ns()))
 
     # -- poses -----------------------------------------------------------------------------------------------
     def on_pose(self, message: Message, key: str) -> None:

@@ -23,18 +23,8 @@ from typing import Any
 
 from schemas import ControllerState, DispatchReply, Goal, GoalStatus, MessageRejected, decode, now_ns
 from schemas.keys import DISPATCH_GOAL, GOAL_STATUS, STATE
-from tools.args import parse_angle, parse_float, parse_pose
+from tools.args import parse_pose, parse_tolerance
 from tools.ops.client import Bus, OperatorError, add_arguments, fail
-
-
-def parse_tolerance(text: str) -> tuple[float, float]:
-    parts = text.split(",")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"tolerance {text!r} must be M,RAD (example: 0.02,1deg)")
-    position, heading = parse_float(parts[0]), parse_angle(parts[1])
-    if position <= 0 or heading <= 0:
-        raise argparse.ArgumentTypeError("tolerances must be > 0")
-    return position, heading
 
 
 def target(text: str) -> str:
