@@ -216,3 +216,15 @@ def test_the_phases_used_on_the_ring() -> None:
     s = replace(robust_ring(), starts=(), start=(0.0, -3.0, math.pi / 2))  # type: ignore[type-var]
     modes = set(simulate(s, seed=0).trajectory["mode"].astype(int))
     assert {MODE_STAGING, MODE_LOCAL, MODE_SETTLED} <= modes
+
+
+@pytest.mark.parametrize("name", ["paper-sim-random", "paper-sim-constant"])
+def test_under_the_papers_disturbances_robust_arrives_and_keeps_the_hybrids_steadiness(name: str) -> None:
+    base = replace(scenario(name), duration=60.0)
+    runs = {
+        c: simulate_batch(replace(base, params=replace(base.params, controller=c)), 40, seed=2)  # type: ignore[arg-type]
+        for c in ("hybrid", "robust")
+    }
+    robust, hybrid = runs["robust"].metrics, runs["hybrid"].metrics
+    assert robust["converged"].all(), np.flatnonzero(~robust["converged"])
+    assert np.all(robust["steering_variation_tail"] <= np.median(hybrid["steering_variation_tail"]) + 1e-9)

@@ -22,6 +22,12 @@ def staging_pose(
     return np.subtract(goal_x, d * np.cos(goal_theta)), np.subtract(goal_y, d * np.sin(goal_theta)), goal_theta
 
 
+def corridor_speed_gain(gains: Gains, options: RobustOptions) -> float:
+    """The corridor's speed gain: ``local_speed_gain``, but at most half the lateral rate (a share of the local
+    law's heading rate k_θ / k_v), so the offset shrinks faster than the distance and is gone on arrival."""
+    return min(options.local_speed_gain, 0.5 * options.axis_rate_share * gains.k_theta / gains.k_v)
+
+
 def frame_speed(
     rho: Array, alpha: Array, theta_e: Array, local: Array, last_sign: Array, gains: Gains, options: RobustOptions
 ) -> Array:
@@ -44,7 +50,7 @@ def frame_speed(
     # Near the goal a constant-deceleration profile √(2 a d) instead of the exponential k d: the last
     # centimetres take a second, not several (at most ``final_braking``, so the stop stays within the band).
     final = np.sqrt(2.0 * options.final_braking * np.abs(along))
-    magnitude_l = np.maximum(np.maximum(options.local_speed_gain * np.abs(along), final), floor_l)
+    magnitude_l = np.maximum(np.maximum(corridor_speed_gain(gains, options) * np.abs(along), final), floor_l)
     # ... and never faster than the truck can brake within the distance left.
     magnitude_l = np.minimum(
         magnitude_l, np.maximum(np.sqrt(2.0 * options.braking * np.abs(along)), options.creep_speed)
@@ -84,7 +90,9 @@ def corridor(nav: Navigation, was_local: Array, staging: Array, gains: Gains, op
     local = where(was_local, stay_corridor, in_corridor) & ~np.asarray(staging, dtype=bool)
     # k_y scheduled with the planned speed (k_y = rate / |v|, at most ``axis_gain_max``): the lateral offset decays
     # at a share of the heading loop's rate k_θ / k_v whatever the speed.
-    speed = np.clip(options.local_speed_gain * nav.rho * np.abs(np.cos(nav.alpha)), options.creep_speed, gains.v_max)
+    speed = np.clip(
+        corridor_speed_gain(gains, options) * nav.rho * np.abs(np.cos(nav.alpha)), options.creep_speed, gains.v_max
+    )
     axis_rate = options.axis_rate_share * gains.k_theta / gains.k_v
     k_y = np.minimum(axis_rate / speed, options.axis_gain_max)
     # Inside the paper's Ω_l the offset is already small and the heading is what is left: (25) exactly.
@@ -151,7 +159,7 @@ def staging_leg(
     reverse = where(was_rev, np.less(np.abs(rev_err), margin), np.greater(np.abs(fwd_err), margin))
     reverse = where(aligning, was_rev, reverse)  # turning on the spot: keep the frame (no wheel swing across)
     translate_err = where(reverse, rev_err, fwd_err)
-    v = np.minimum(np.minimum(np.sqrt(2.0 * options.braking * rho_s), gains.v_max), options.speed_gain * rho_s)
+    v = np.minimum(np.minimum(np.sqrt(2.0 * options.braking * rho_s), gains.v_max), options.staging_speed_gain * rho_s)
     v = where(aligning, 0.0, np.maximum(v, options.creep_speed))
     # Pure pursuit: curvature 2 sin e / ρ; with θ̇ = −v sin δ / l and body speed v cos δ, tan δ = −l κ.
     delta = np.clip(-np.arctan(2.0 * gains.l * np.sin(translate_err) / np.maximum(rho_s, 0.05)), -gains.delta_max,

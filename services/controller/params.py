@@ -77,6 +77,8 @@ class RobustOptions:
     """An innovation beyond this (m or rad) restarts the estimate at the measurement."""
     speed_gain: float = 0.75
     """Outside Ω_l, v = this gain × ρ cos α in place of k_v (the law's steering is unchanged), 1/s."""
+    staging_speed_gain: float = 1.5
+    """On the straight leg to the staging pose, |v| ≤ this gain × the distance left, 1/s."""
     braking: float = 0.5
     """Deceleration the speed profile plans with: |v| ≤ √(2 a ρ), m/s² (the truck brakes at 1.0)."""
     pivot_enter: float = 2.0
@@ -92,10 +94,10 @@ class RobustOptions:
     staging_heading: float = 0.2
     pivot_lock: float = 0.9
     """The pivot drives once the wheel is past this share of the steering stop."""
-    pivot_speed: float = 0.8
+    pivot_speed: float = 1.0
     pivot_gain: float = 3.0
     """... and at most this × the heading still to turn, m/s per rad."""
-    unwind_tolerance: float = 0.15
+    unwind_tolerance: float = 0.3
     """After a pivot the truck stands until its wheel is this close to the angle the next leg asks for, rad."""
     """Wheel speed while pivoting, m/s."""
     carrot_distance: float = 2.0
@@ -108,7 +110,7 @@ class RobustOptions:
     """Inside Ω_l, |v| = this gain × the distance along the heading (above ``creep_speed``), 1/s."""
     approach_cone: float = 0.5
     """A truck whose bearing to the goal is further than this off the goal's axis goes via the staging pose, rad."""
-    final_braking: float = 0.05
+    final_braking: float = 0.1
     """Inside Ω_l, |v| ≥ √(2 a d) with this a at distance d from the goal along the heading, m/s² (0: off)."""
     turning_speed_max: float = 0.1
     """... the speed floor that lets the local law turn the heading is at most this, m/s."""
