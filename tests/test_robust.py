@@ -228,3 +228,30 @@ def test_under_the_papers_disturbances_robust_arrives_and_keeps_the_hybrids_stea
     robust, hybrid = runs["robust"].metrics, runs["hybrid"].metrics
     assert robust["converged"].all(), np.flatnonzero(~robust["converged"])
     assert np.all(robust["steering_variation_tail"] <= np.median(hybrid["steering_variation_tail"]) + 1e-9)
+
+
+def test_a_pivot_turns_the_wheel_standing_then_drives_at_full_lock_and_unwinds_standing() -> None:
+    from services.controller.manoeuvres import pivot
+
+    def turn(error: float, was: bool, unwind: bool, wheel: float, delta: float = 0.0):  # type: ignore[no-untyped-def]
+        return pivot(error, 2.0, 0.8, was, unwind, True, wheel, 0.5, delta, EXP, OPTIONS)
+
+    start = turn(2.5, False, False, wheel=0.0)  # the target behind, to the left: heading must grow
+    assert bool(start.active) and float(start.v) == 0.0 and float(start.delta) == -EXP.delta_max
+    driving = turn(2.0, True, False, wheel=-EXP.delta_max)
+    assert bool(driving.active) and 0.0 < float(driving.v) <= OPTIONS.pivot_speed
+    done = turn(0.5, True, False, wheel=-EXP.delta_max, delta=0.1)  # inside the exit band: unwind first
+    assert not bool(done.active) and bool(done.unwind) and float(done.v) == 0.0 and float(done.delta) == 0.1
+    free = turn(0.5, False, True, wheel=0.05, delta=0.1)
+    assert not bool(free.unwind) and float(free.v) == 0.5
+
+
+def test_the_staging_leg_faces_the_staging_pose_then_turns_to_the_goals_heading() -> None:
+    from services.controller.manoeuvres import staging_leg
+
+    far = staging_leg(0.0, 0.0, 0.0, (0.0, 2.0, 0.0), 0.0, False, True, EXP, OPTIONS)
+    assert not bool(far.aligning) and float(far.turn_error) == pytest.approx(math.pi / 2) and float(far.v) > 0
+    behind = staging_leg(0.0, 0.0, 0.0, (-2.0, 0.0, 0.0), 0.0, False, True, EXP, OPTIONS)
+    assert bool(behind.reverse) and abs(float(behind.turn_error)) < 1e-9  # straight back, in reverse
+    there = staging_leg(-1.5, 0.05, 0.6, (-1.5, 0.0, 0.0), 0.0, False, True, EXP, OPTIONS)
+    assert bool(there.aligning) and float(there.v) == 0.0 and float(there.turn_error) == pytest.approx(-0.6)
