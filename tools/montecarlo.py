@@ -85,6 +85,11 @@ def summarize(batch: BatchResult, wall_time: float, turn_allowance: float = TURN
             "time_to_goal_p50": float(np.median(ttg[done])) if done.any() else None,
             "within_budget": float(np.mean(done & (np.nan_to_num(ttg, nan=np.inf) <= budget))),
             "longest": float(np.max(ttg[done])) if done.any() else None,
+            "within_budget_by_distance": {
+                f"{d:g}": float(np.mean(done[sel] & (np.nan_to_num(ttg[sel], nan=np.inf) <= budget[sel])))
+                for d in np.unique(np.round(distance, 3))
+                if (sel := np.isclose(np.round(distance, 3), d)).sum() >= 10
+            },
         },
         "wall_time": wall_time,
         "vehicle_steps": vehicle_steps,

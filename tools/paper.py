@@ -247,8 +247,11 @@ def write_markdown(data: dict[str, Any], path: Path, figures: list[str]) -> None
         f"Median time to goal {'is' if median_ok else 'is not'} within its budget "
         f"({_fmt(rob['time_budget']['time_to_goal_p50'], 1)} s against {rob['time_budget']['budget_p50']:.1f} s; "
         f"{100 * rob['time_budget']['within_budget']:.0f} % of runs within their own budget, the longest "
-        f"{_fmt(rob['time_budget']['longest'], 1)} s): the runs over budget are the short ones (1–2 m), which "
-        "pay the two pivots and the corridor's last metre on a small straight-line time.",
+        f"{_fmt(rob['time_budget']['longest'], 1)} s). Within budget by start distance: "
+        + ", ".join(
+            f"{d} m {100 * share:.0f} %" for d, share in rob["time_budget"]["within_budget_by_distance"].items()
+        )
+        + ": the short runs pay the two pivots and the corridor's last metre on a small straight-line time.",
         "",
         "### Steadiness under the paper's disturbances (60 s runs)",
         "",
