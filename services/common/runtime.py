@@ -31,15 +31,25 @@ class ServiceRuntime:
     undeclares everything and closes the session.
     """
 
-    def __init__(self, service: str, vehicle: str, settings: ZenohSettings, health_period: float = 1.0) -> None:
+    def __init__(
+        self,
+        service: str,
+        vehicle: str,
+        settings: ZenohSettings,
+        health_period: float = 1.0,
+        session: Any = None,
+        stop_event: threading.Event | None = None,
+    ) -> None:
         self.service = service
         self.vehicle = vehicle
         self.settings = settings
         self.root = settings.root
         self.health = HealthTracker(service, vehicle)
-        self.stop_event = threading.Event()
+        self.stop_event = stop_event or threading.Event()
         self._health_period = health_period
-        self._session: Any = None
+        self._shared_session = session is not None
+        """A session shared by the runtimes of several vehicles in one process: opened and closed by its owner."""
+        self._session: Any = session
         self._declared: list[Any] = []
         self._publishers: dict[str, Any] = {}
         self._health_thread: threading.Thread | None = None
@@ -50,8 +60,9 @@ class ServiceRuntime:
     def __enter__(self) -> ServiceRuntime:
         import zenoh
 
-        zenoh.init_log_from_env_or("error")
-        self._session = zenoh.open(self.settings.build())
+        if not self._shared_session:
+            zenoh.init_log_from_env_or("error")
+            self._session = zenoh.open(self.settings.build())
         self._declared.append(self._session.liveliness().declare_token(self.key(ALIVE, service=self.service)))
         self._health_thread = threading.Thread(target=self._health_loop, name=f"{self.service}-health", daemon=True)
         self._health_thread.start()
@@ -71,9 +82,9 @@ class ServiceRuntime:
             except Exception as error:
                 log.debug("undeclare failed: %s", error)
         self._declared.clear()
-        if self._session is not None:
+        if self._session is not None and not self._shared_session:
             self._session.close()
-            self._session = None
+        self._session = None
 
     def install_signal_handlers(self) -> None:
         """SIGINT and SIGTERM set ``stop_event`` (call from the main thread)."""
@@ -195,3 +206,48 @@ def run_service(service: str, vehicle: str, settings: ZenohSettings, body: Calla
         runtime.install_signal_handlers()
         body(runtime)
     return 0
+
+
+def run_services(service: str, bodies: dict[str, Callable[[ServiceRuntime], None]], settings: ZenohSettings) -> int:
+    """Several vehicles' instances of one service in one process, on one Zenoh session: each vehicle keeps its
+    own runtime (liveliness token, health, keys) and its body runs in its own thread. SIGINT/SIGTERM stop all;
+    a body that fails stops all and makes the exit code 1 (the launcher restarts the process)."""
+    if len(bodies) == 1:
+        ((vehicle, body),) = bodies.items()
+        return run_service(service, vehicle, settings, body)
+    import zenoh
+
+    zenoh.init_log_from_env_or("error")
+    session: Any = zenoh.open(settings.build())
+    stop = threading.Event()
+    failed: list[str] = []
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        log.info("%s: signal %d, stopping %d vehicles", service, signum, len(bodies))
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+    def run_one(vehicle: str, body: Callable[[ServiceRuntime], None]) -> None:
+        try:
+            with ServiceRuntime(service, vehicle, settings, session=session, stop_event=stop) as runtime:
+                body(runtime)
+        except Exception:
+            log.exception("%s: %s failed; stopping the process", service, vehicle)
+            failed.append(vehicle)
+        finally:
+            stop.set()
+
+    threads = [
+        threading.Thread(target=run_one, args=item, name=f"{service}-{item[0]}", daemon=True) for item in bodies.items()
+    ]
+    for thread in threads:
+        thread.start()
+    try:
+        while any(thread.is_alive() for thread in threads):
+            for thread in threads:
+                thread.join(timeout=0.2)
+    finally:
+        session.close()
+    return 1 if failed else 0

@@ -1,20 +1,23 @@
-"""``forkfleet controller``: the hybrid controller for one vehicle.
+"""``forkfleet controller``: the controller for one vehicle, or for several in one process (one Zenoh
+session, a thread per vehicle; for large fleets on few cores).
 
 Examples::
 
     forkfleet controller --vehicle forklift-1
     forkfleet controller --vehicle forklift-1 --config controller.json --connect tcp/router:7447
+    forkfleet controller --vehicle forklift-1 --vehicle forklift-2 --vehicle forklift-3
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 from schemas.keys import check_vehicle
-from services.common.runtime import run_service, setup_logging
+from services.common.runtime import ServiceRuntime, run_services, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.controller.goals import ControllerConfig
 from services.controller.service import ControllerService
@@ -24,7 +27,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser = parser or argparse.ArgumentParser(
         prog="forkfleet controller", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--vehicle", required=True, help="vehicle id")
+    parser.add_argument(
+        "--vehicle", required=True, action="append", help="vehicle id (repeat for several vehicles in one process)"
+    )
     parser.add_argument("--config", type=Path, help="controller settings (JSON): controller, gains, options, ...")
     parser.add_argument(
         "--controller", choices=("hybrid", "global", "robust"), help="override the configured controller"
@@ -37,14 +42,22 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     try:
-        vehicle = check_vehicle(args.vehicle)
-        config = ControllerConfig.from_file(args.config, vehicle) if args.config else ControllerConfig(vehicle)
-        if args.controller:
-            config = replace(config, controller=args.controller)
+        vehicles = [check_vehicle(v) for v in args.vehicle]
+        if len(set(vehicles)) != len(vehicles):
+            raise ValueError(f"a vehicle is named twice: {vehicles}")
+        configs = {}
+        for vehicle in vehicles:
+            config = ControllerConfig.from_file(args.config, vehicle) if args.config else ControllerConfig(vehicle)
+            configs[vehicle] = replace(config, controller=args.controller) if args.controller else config
     except (OSError, ValueError, TypeError) as error:
         print(f"forkfleet controller: {error}", file=sys.stderr)
         return 2
-    return run_service("controller", vehicle, settings_from_args(args), lambda rt: ControllerService(config, rt).run())
+    bodies = {v: _body(c) for v, c in configs.items()}
+    return run_services("controller", bodies, settings_from_args(args))
+
+
+def _body(config: ControllerConfig) -> Callable[[ServiceRuntime], None]:
+    return lambda runtime: ControllerService(config, runtime).run()
 
 
 def main(argv: list[str] | None = None) -> int:

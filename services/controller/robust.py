@@ -15,8 +15,8 @@ arrays (a batch of trucks). Each sample:
 5. **Staging leg**: rotate, translate, rotate to the staging pose, then the corridor. Taken when the start is off
    the goal's approach cone, when the truck reaches the goal's position with its heading off, or stops at the
    goal outside the tolerance (a short ``trim`` move when only a small heading error is left).
-6. **Settled** after ``dwell`` inside half the goal's tolerance: the drive law (11) with exactly zero below the
-   deadband (a truck on its brake stands; one pushed by a constant speed error is held against it, as the
+6. **Settled** after ``dwell`` inside half the goal's tolerance: the drive law (11), exactly zero below twice the
+   motor deadband (a truck on its brake stands; one pushed by a constant speed error is held against it, as the
    paper's hybrid holds it), steering held; it resumes only beyond ``release`` × that band.
 7. **Actuators**: slower while the wheel is far from the angle asked for, the steering command slew-limited, the
    steering held whenever the truck stands (except to turn the wheel for a pivot).
@@ -198,7 +198,8 @@ def robust_update(
 
     # -- settled, and the steering at rest and in motion ----------------------------------------------------------
     hold_v = frame_sign * gains.k_v * nav.rho * np.cos(nav.alpha)
-    hold_v = where(np.abs(hold_v) >= options.drive_deadband, hold_v, 0.0)
+    # (twice the deadband: the estimate's wander at rest never starts the drive)
+    hold_v = where(np.abs(hold_v) >= 2.0 * options.drive_deadband, hold_v, 0.0)
     v = where(settled, hold_v, v)
     hold = (np.equal(v, 0.0) | settled) & ~turn.active & ~turn.unwind  # these turn the wheel standing
     step = options.steer_rate * dt

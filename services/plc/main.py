@@ -1,19 +1,22 @@
-"""``forkfleet plc``: the actuation service for one vehicle.
+"""``forkfleet plc``: the actuation service for one vehicle, or for several in one process (a ``--port`` per
+``--vehicle``, in the same order; one Zenoh session, a thread per vehicle).
 
 Examples::
 
     forkfleet plc --vehicle forklift-1 --port /dev/ttyS1
     forkfleet plc --vehicle forklift-1 --port socket://sim:5001 --rate 20
+    forkfleet plc --vehicle forklift-1 --port socket://sim:4001 --vehicle forklift-2 --port socket://sim:4003
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from schemas.keys import check_vehicle
-from services.common.runtime import run_service, setup_logging
+from services.common.runtime import ServiceRuntime, run_services, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.plc.link import PlcLinkConfig
 from services.plc.registers import DEFAULT_MAP, RegisterMapError, load_map
@@ -24,8 +27,9 @@ def add_link_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--port",
         required=True,
+        action="append",
         metavar="URL",
-        help="serial port or pyserial URL; socket://host:port for an RTU device server",
+        help="serial port or pyserial URL; socket://host:port for an RTU device server (one per --vehicle)",
     )
     parser.add_argument("--baud", type=int, default=19200, help="baud rate (default 19200)")
     parser.add_argument("--parity", choices=("N", "E", "O"), default="E", help="parity (default E)")
@@ -34,14 +38,19 @@ def add_link_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--register-map", type=Path, help="JSON register map for a PLC with another layout")
 
 
-def link_config(args: argparse.Namespace) -> PlcLinkConfig:
+def link_config(args: argparse.Namespace, port: str | None = None) -> PlcLinkConfig:
     if not 0.001 <= args.timeout <= 2.0:
         raise ValueError("--timeout must be within 0.001–2 s")
     if not 0 <= args.retries <= 5:
         raise ValueError("--retries must be within 0–5")
     register_map = load_map(args.register_map) if args.register_map else DEFAULT_MAP
+    if port is None:
+        ports = args.port if isinstance(args.port, list) else [args.port]
+        if len(ports) != 1:
+            raise ValueError("give one --port")
+        port = ports[0]
     return PlcLinkConfig(
-        args.port,
+        port,
         baudrate=args.baud,
         parity=args.parity,
         timeout=args.timeout,
@@ -54,7 +63,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser = parser or argparse.ArgumentParser(
         prog="forkfleet plc", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--vehicle", required=True, help="vehicle id")
+    parser.add_argument("--vehicle", required=True, action="append", help="vehicle id (repeat, each with its --port)")
     add_link_arguments(parser)
     parser.add_argument("--rate", type=float, default=20.0, help="cycles per second (default 20)")
     parser.add_argument("--command-timeout", type=float, default=0.3, help="oldest command obeyed, s")
@@ -66,15 +75,25 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     try:
-        vehicle = check_vehicle(args.vehicle)
-        link = link_config(args)
+        vehicles = [check_vehicle(v) for v in args.vehicle]
+        if len(args.port) != len(vehicles):
+            raise ValueError(f"give one --port per --vehicle ({len(vehicles)} vehicles, {len(args.port)} ports)")
+        if len(set(vehicles)) != len(vehicles):
+            raise ValueError(f"a vehicle is named twice: {vehicles}")
         if args.timeout * (args.retries + 1) * 2 >= 1.0 / args.rate + 0.5:
             raise ValueError("--timeout × tries must stay well within the cycle")
-        config = PlcServiceConfig(vehicle, link, rate=args.rate, command_timeout=args.command_timeout)
+        configs = [
+            PlcServiceConfig(v, link_config(args, port), rate=args.rate, command_timeout=args.command_timeout)
+            for v, port in zip(vehicles, args.port, strict=True)
+        ]
     except (ValueError, RegisterMapError) as error:
         print(f"forkfleet plc: {error}", file=sys.stderr)
         return 2
-    return run_service("plc", vehicle, settings_from_args(args), lambda rt: ActuationService(config, rt).run())
+    return run_services("plc", {c.vehicle: _body(c) for c in configs}, settings_from_args(args))
+
+
+def _body(config: PlcServiceConfig) -> Callable[[ServiceRuntime], None]:
+    return lambda runtime: ActuationService(config, runtime).run()
 
 
 def main(argv: list[str] | None = None) -> int:

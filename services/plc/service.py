@@ -98,7 +98,10 @@ class ActuationService:
                 if remaining <= 0 or not self.wake.wait(remaining):
                     timer.wait()
                 else:
+                    # A command cycle also wrote the heartbeat: the next periodic one is a period from now, so a
+                    # command stream at the loop rate costs one exchange per command, not two.
                     self.runtime.health.count("command_cycles")
+                    timer.start()
                 self.wake.clear()
                 self.runtime.health.overruns = timer.overruns
         finally:

@@ -44,6 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-samples", type=int, default=300)
     parser.add_argument("--fleet-sizes", default="1,2,4,8,12,16", help="truck counts tried by bench fleet")
     parser.add_argument("--fleet-seconds", type=float, default=8.0)
+    parser.add_argument(
+        "--per-process",
+        type=int,
+        default=10,
+        help="trucks served by each controller and each plc process in bench fleet (default 10)",
+    )
+    parser.add_argument("--plc-rate", type=float, default=10.0, help="plc loop rate in bench fleet (default 10 Hz)")
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -130,23 +137,27 @@ def raw_hops(bench: Bench, samples: int) -> list[float]:
 class Trucks:
     """N trucks: a controller and a plc process each, PLC emulators here, poses published from here."""
 
-    def __init__(self, bench: Bench, count: int, folder: Path) -> None:
+    def __init__(self, bench: Bench, count: int, folder: Path, per_process: int = 1, plc_rate: float = 20.0) -> None:
         self.bench = bench
         self.names = [f"bench-{i + 1}" for i in range(count)]
         self.loop = EventLoopThread()
         self.writes: dict[str, dict[int, float]] = {n: {} for n in self.names}
         self.models: dict[str, PlcModel] = {}
         self.servers = []
+        urls = {}
         for name in self.names:
             model = PlcModel()
             self._hook(name, model)
             server = PlcServer(model, listen=("127.0.0.1", free_port()), loop=self.loop, run_cycle=True)
             server.start()
             self.servers.append(server)
-            bench.spawn("controller", "--vehicle", name, "--connect", bench.endpoint, "--log-level", "WARNING")
-            bench.spawn(
-                "plc", "--vehicle", name, "--port", server.url, "--connect", bench.endpoint, "--log-level", "WARNING"
-            )
+            urls[name] = server.url
+        common = ["--connect", bench.endpoint, "--log-level", "WARNING"]
+        for first in range(0, count, per_process):
+            group = self.names[first : first + per_process]
+            bench.spawn("controller", *(a for n in group for a in ("--vehicle", n)), *common)
+            links = [a for n in group for a in ("--vehicle", n, "--port", urls[n])]
+            bench.spawn("plc", *links, "--rate", f"{plc_rate:g}", *common)
         bench.wait_tokens({f"fleet/{n}/alive/{s}" for n in self.names for s in ("controller", "plc")})
         self.publishers = {n: bench.session.declare_publisher(f"fleet/{n}/pose") for n in self.names}
         for name in self.names:
@@ -251,7 +262,7 @@ def run_fleet(args: argparse.Namespace) -> BenchReport:
         with tempfile.TemporaryDirectory() as tmp:
             bench = Bench(Path(tmp))
             try:
-                trucks = Trucks(bench, size, Path(tmp))
+                trucks = Trucks(bench, size, Path(tmp), args.per_process, args.plc_rate)
                 latencies, total, missing = trucks.drive(args.fleet_seconds)
                 trucks.close()
             except RuntimeError as error:
@@ -269,8 +280,9 @@ def run_fleet(args: argparse.Namespace) -> BenchReport:
     )
     report.notes += rows
     report.notes.append(
-        "one controller and one plc process per truck (the services do not yet serve several "
-        "vehicles per process); poses published by the bench, PLCs emulated in the bench process"
+        f"{args.per_process} trucks per controller process and per plc process (one Zenoh session, a thread per "
+        f"truck), plc loops at {args.plc_rate:g} Hz; poses published by the bench at 10 Hz per truck, PLCs "
+        "emulated in the bench process (one asyncio loop), all on this machine"
     )
     return report
 
