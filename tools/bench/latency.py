@@ -148,10 +148,14 @@ class Trucks:
         for name in self.names:
             model = PlcModel()
             self._hook(name, model)
-            server = PlcServer(model, listen=("127.0.0.1", free_port()), loop=self.loop, run_cycle=True)
+            server = PlcServer(model, listen=("127.0.0.1", free_port()), loop=self.loop, run_cycle=False)
             server.start()
             self.servers.append(server)
             urls[name] = server.url
+        # One thread steps every PLC model on the 10 ms cycle (as the simulator does), not a thread each.
+        self._stop_cycle = threading.Event()
+        self._cycle_thread = threading.Thread(target=self._cycle, name="bench-plc-cycle", daemon=True)
+        self._cycle_thread.start()
         common = ["--connect", bench.endpoint, "--log-level", "WARNING"]
         for first in range(0, count, per_process):
             group = self.names[first : first + per_process]
@@ -168,6 +172,16 @@ class Trucks:
             if time.monotonic() > deadline:
                 raise RuntimeError("the PLC emulators were not enabled")
             time.sleep(0.1)
+
+    def _cycle(self) -> None:
+        from services.common.timer import LoopTimer
+
+        timer = LoopTimer(next(iter(self.models.values())).config.cycle)
+        timer.start()
+        while not self._stop_cycle.is_set():
+            for model in self.models.values():
+                model.step()
+            timer.wait()
 
     def _hook(self, name: str, model: PlcModel) -> None:
         writes = self.writes[name]
@@ -192,10 +206,15 @@ class Trucks:
         period = 1.0 / rate
         begin = time.monotonic()
         k = 0
+        # The trucks' sensors are not synchronised: truck i publishes at phase i / N of the period.
+        slot = period / len(self.names)
         while time.monotonic() - begin < seconds:
             code = 100 + k % CODES
             rho = 2.0 * code / 1000.0
-            for name in self.names:
+            for i, name in enumerate(self.names):
+                delay = begin + k * period + i * slot - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
                 self.writes[name].pop(code, None)
                 stamp = now_ns()
                 pose = Pose2D(stamp=stamp, x=-rho, y=0.0, theta=0.0, quality=90, reflectors=6, source="nav200")
@@ -220,6 +239,8 @@ class Trucks:
     def close(self) -> None:
         for pub in self.publishers.values():
             pub.undeclare()
+        self._stop_cycle.set()
+        self._cycle_thread.join(timeout=2.0)
         for server in self.servers:
             server.stop()
         self.loop.stop()
