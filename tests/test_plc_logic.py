@@ -254,6 +254,12 @@ def test_enable_sequencer() -> None:
 def test_enable_sequencer_makes_the_edge_again_when_the_plc_missed_it() -> None:
     clean = {"watchdog_tripped": False, "estop": False, "enabled": False}
     seq = EnableSequencer(pulse=0.05, confirm_timeout=0.5)
+    # A PLC that never echoes its enabled state is not second-guessed ...
+    seq.control(clean, False, False, 0.0)
+    assert seq.control(clean, False, False, 0.06) == (True, False)
+    assert [seq.control(clean, False, False, 0.1 + 0.2 * i) for i in range(10)] == [(True, False)] * 10
+    # ... one that has reported it is: a later edge it misses is made again.
+    seq = EnableSequencer(pulse=0.05, confirm_timeout=0.5, echoes_enabled=True)
     seq.control(clean, False, False, 0.0)
     assert seq.control(clean, False, False, 0.06) == (True, False)
     assert seq.control(clean, False, False, 0.4) == (True, False)  # not confirmed yet: still within the timeout
@@ -272,3 +278,46 @@ def test_enable_sequencer_gives_up_a_reset_the_plc_does_not_take_and_retries_whi
     assert seq.control(tripped, False, True, 1.2) == (False, False)  # the fault persists: back to latched
     assert seq.retries == 1
     assert seq.control(tripped, False, True, 1.3) == (False, True)  # the release is still pending: reset again
+
+
+def _crc16(frame: bytes) -> bytes:
+    crc = 0xFFFF
+    for byte in frame:
+        crc ^= byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+    return crc.to_bytes(2, "little")
+
+
+def test_a_reply_of_the_wrong_length_is_a_failed_exchange_not_a_crash() -> None:
+    """A device server on the wire answering every read with a well-formed RTU frame holding no registers (as a
+    mangled reply that still passes its CRC would): the real pymodbus client decodes it, the link refuses it."""
+    import socket
+    import threading
+
+    from services.plc.link import PlcLink, PlcLinkConfig, PlcResponseError
+    from services.plc.registers import Setpoints
+
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+
+    def serve() -> None:
+        conn, _ = listener.accept()
+        with conn:
+            while data := conn.recv(256):
+                device, function = data[0], data[1]
+                # A write of several registers gets its address and quantity echoed; a read, a byte count of 0.
+                body = bytes([device, 0x10]) + data[2:6] if function == 0x10 else bytes([device, function, 0])
+                conn.sendall(body + _crc16(body))
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    link = PlcLink(PlcLinkConfig(f"socket://127.0.0.1:{port}", timeout=0.5, retries=0))
+    try:
+        link.open()
+        with pytest.raises(PlcResponseError, match="0 registers in the reply"):
+            link.exchange(Setpoints(heartbeat=1))
+        assert link.failures == 1 and link.is_open
+    finally:
+        link.close()
+        listener.close()

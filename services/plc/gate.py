@@ -66,8 +66,9 @@ class EnableSequencer:
 
     A latched PLC fault is reset only on request (an e-stop release): ``fault_reset`` is held high until the status
     shows the fault gone (at least ``pulse`` seconds, so a PLC scanning slower than this service cannot miss it);
-    then ``enable`` is held low for ``pulse`` and raised. If the PLC does not report itself enabled within
-    ``confirm_timeout`` (it missed the edge), the edge is made again. A PLC that starts clean gets the same sequence.
+    then ``enable`` is held low for ``pulse`` and raised. If a PLC that reports its enabled state does not report
+    it within ``confirm_timeout`` (it missed the edge), the edge is made again. A PLC that starts clean gets the
+    same sequence.
     """
 
     pulse: float = 0.06
@@ -78,6 +79,9 @@ class EnableSequencer:
     since: float = 0.0
     retries: int = 0
     """Edges made again because the PLC did not confirm the enable, and resets it did not take."""
+    echoes_enabled: bool = False
+    """The PLC has reported itself enabled at least once: only then is a missing confirmation a missed edge
+    (a PLC whose map has no meaningful ``enabled`` bit is never second-guessed)."""
 
     def _enter(self, phase: str, now: float) -> None:
         self.phase, self.since = phase, now
@@ -87,6 +91,8 @@ class EnableSequencer:
     ) -> tuple[bool, bool]:
         """(enable, fault_reset) for this cycle, given the PLC's last status and the time ``now`` in seconds."""
         latched = status is not None and any(status.get(name, False) for name in LATCHED_FAULTS)
+        if status is not None and status.get("enabled", False):
+            self.echoes_enabled = True
         held = now - self.since
         if estop:
             self._enter("latched", now)
@@ -120,8 +126,8 @@ class EnableSequencer:
         if latched:
             self._enter("latched", now)
             return False, False
-        if status is not None and status.get("enabled", True):
-            self.since = now  # confirmed: keep it so
+        if status is None or status.get("enabled", False) or not self.echoes_enabled:
+            self.since = now  # confirmed (or a PLC that does not echo it): keep it so
         elif held > self.confirm_timeout:
             self.retries += 1
             self._enter("settle", now)

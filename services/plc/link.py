@@ -16,7 +16,7 @@ from pymodbus import FramerType
 from pymodbus.client import ModbusSerialClient, ModbusTcpClient
 from pymodbus.exceptions import ConnectionException, ModbusException
 
-from services.plc.registers import DEFAULT_MAP, Feedback, RegisterMap, Setpoints
+from services.plc.registers import DEFAULT_MAP, Feedback, RegisterMap, RegisterMapError, Setpoints
 
 log = logging.getLogger(__name__)
 logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # failures are counted and reported by the caller
@@ -123,7 +123,17 @@ class PlcLink:
     def read(self) -> Feedback:
         first, count = self.config.register_map.span("input")
         response = self._call("read feedback", "read_input_registers", first, count=count)
-        return Feedback.decode(self.config.register_map, list(response.registers))
+        registers = list(getattr(response, "registers", None) or [])
+        if len(registers) != count:
+            # A reply the wire mangled into another length (or a stray frame that passed its CRC): a failed
+            # exchange, never a crash.
+            self.failures += 1
+            raise PlcResponseError("read feedback", f"{len(registers)} registers in the reply, expected {count}")
+        try:
+            return Feedback.decode(self.config.register_map, registers)
+        except (RegisterMapError, ValueError) as error:
+            self.failures += 1
+            raise PlcResponseError("read feedback", str(error)) from error
 
     def exchange(self, setpoints: Setpoints) -> Feedback:
         """One cycle's exchange: write setpoints and heartbeat, read status and measured values."""
