@@ -39,6 +39,7 @@ class ServiceRuntime:
         health_period: float = 1.0,
         session: Any = None,
         stop_event: threading.Event | None = None,
+        announce: bool = True,
     ) -> None:
         self.service = service
         self.vehicle = vehicle
@@ -50,6 +51,8 @@ class ServiceRuntime:
         self._shared_session = session is not None
         """A session shared by the runtimes of several vehicles in one process: opened and closed by its owner."""
         self._session: Any = session
+        self._announce = announce
+        """Declare the liveliness token on entry; a service that must subscribe first calls ``announce()``."""
         self._declared: list[Any] = []
         self._publishers: dict[str, Any] = {}
         self._health_thread: threading.Thread | None = None
@@ -63,7 +66,8 @@ class ServiceRuntime:
         if not self._shared_session:
             zenoh.init_log_from_env_or("error")
             self._session = zenoh.open(self.settings.build())
-        self._declared.append(self._session.liveliness().declare_token(self.key(ALIVE, service=self.service)))
+        if self._announce:
+            self.announce()
         self._health_thread = threading.Thread(target=self._health_loop, name=f"{self.service}-health", daemon=True)
         self._health_thread.start()
         return self
@@ -85,6 +89,11 @@ class ServiceRuntime:
         if self._session is not None and not self._shared_session:
             self._session.close()
         self._session = None
+
+    def announce(self) -> None:
+        """Declare ``<root>/<vehicle>/alive/<service>``: the service is up (once)."""
+        self._announce = False
+        self._declared.append(self.session.liveliness().declare_token(self.key(ALIVE, service=self.service)))
 
     def install_signal_handlers(self) -> None:
         """SIGINT and SIGTERM set ``stop_event`` (call from the main thread)."""

@@ -36,7 +36,9 @@ def run(args: argparse.Namespace) -> int:
         print("forkfleet record: --split-size and --split-duration must be > 0", file=sys.stderr)
         return 2
     config = RecorderConfig(args.out, keys=args.keys, split_size=args.split_size, split_duration=args.split_duration)
-    with ServiceRuntime("recorder", "_", settings_from_args(args)) as runtime:
+    # The liveliness token only once the subscription exists (the service's run() announces): whoever waits for
+    # "recorder alive" loses nothing published after it.
+    with ServiceRuntime("recorder", "_", settings_from_args(args), announce=False) as runtime:
         runtime.install_signal_handlers()
         recorder = Recorder(config, runtime)
         recorder.run()

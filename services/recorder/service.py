@@ -125,6 +125,7 @@ class Recorder:
             )
         )
         self._open()
+        rt.announce()
         last_flush = time.monotonic()
         try:
             while not rt.stop_event.is_set():
