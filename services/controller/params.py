@@ -116,7 +116,7 @@ class RobustOptions:
     """... the speed floor that lets the local law turn the heading is at most this, m/s."""
     drive_deadband: float = 0.005
     """Speeds below this do not move the truck (the PLC's drive deadband): commanded as exactly zero, m/s."""
-    stop_distance: float = 0.003
+    stop_distance: float = 0.002
     """Inside Ω_l, zero speed once the goal is this close along the heading, m."""
     steer_gap_band: float = 0.6
     """The speed is scaled by 1 − |δ_wanted − δ_wheel| / this band, rad ..."""
