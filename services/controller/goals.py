@@ -223,7 +223,8 @@ class GoalTracker:
                 active.reason_code = code
                 reason = f"{self.last_mode} → {mode}: {REASONS[code]}"
         elif mode != self.last_mode and self.last_mode in MODE_NAME.values():
-            reason = f"{self.last_mode} → {mode}: " + ("entered Ω_l" if mode == "local" else "left Ω_l")
+            change = {"local": "entered Ω_l", "settled": "inside the settle tolerance: zero speed"}
+            reason = f"{self.last_mode} → {mode}: " + change.get(mode, "left Ω_l")
         self.last_mode = mode
         out = Output(
             v=float(cmd.v),
