@@ -4,6 +4,7 @@ changes come out with their reasons, the odometry reaches its filter, and the go
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -63,3 +64,13 @@ def test_hybrid_mode_changes_still_name_omega_l() -> None:
     tracker.submit(goal, NS)
     reasons = drive(tracker, (-3.0, 0.5, 0.0), 40.0)
     assert any("entered Ω_l" in r for r in reasons), reasons
+
+
+def test_the_hybrid_with_the_settle_option_names_its_settling() -> None:
+    from services.controller.params import Options
+
+    config = ControllerConfig(vehicle="f1", controller="hybrid", options=Options(settle=True, settle_position=0.05))
+    tracker = GoalTracker(replace(config, success_dwell=30.0))  # keep the goal active while it settles
+    tracker.submit(Goal(stamp=NS, goal_id="g1", vehicle="f1", x=0.0, y=0.0, theta=0.0, tolerance_heading=0.1), NS)
+    reasons = drive(tracker, (-2.0, 0.0, 0.0), 30.0)
+    assert any("local → settled: inside the settle tolerance" in r for r in reasons), reasons
