@@ -255,3 +255,15 @@ def test_the_staging_leg_faces_the_staging_pose_then_turns_to_the_goals_heading(
     assert bool(behind.reverse) and abs(float(behind.turn_error)) < 1e-9  # straight back, in reverse
     there = staging_leg(-1.5, 0.05, 0.6, (-1.5, 0.0, 0.0), 0.0, False, True, EXP, OPTIONS)
     assert bool(there.aligning) and float(there.v) == 0.0 and float(there.turn_error) == pytest.approx(-0.6)
+
+
+def test_the_carrot_runs_ahead_on_the_axis_and_never_past_the_target() -> None:
+    from services.controller.law import navigation
+    from services.controller.manoeuvres import carrot
+
+    ahead = carrot(-3.0, 0.5, 0.0, (0.0, 0.0, 0.0), 1.0)  # projection at −3: the carrot at (−2, 0)
+    assert float(ahead.rho) == pytest.approx(math.hypot(1.0, 0.5))
+    near = carrot(-0.5, 0.1, 0.0, (0.0, 0.0, 0.0), 1.0)  # would be beyond the target: the target itself
+    assert float(near.rho) == pytest.approx(float(navigation(-0.5, 0.1, 0.0, 0.0, 0.0, 0.0).rho))
+    off = carrot(-3.0, 0.5, 0.0, (0.0, 0.0, 0.0), 0.0)  # 0: no carrot, the target itself
+    assert float(off.rho) == pytest.approx(math.hypot(3.0, 0.5))

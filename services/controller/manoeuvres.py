@@ -126,7 +126,7 @@ def carrot(x: Array, y: Array, frame_theta: Array, target: tuple[Array, Array, A
     on it and never beyond the target: the global law steering to it joins the axis before it arrives."""
     tx, ty, tt = target
     along_axis = np.cos(tt) * np.subtract(x, tx) + np.sin(tt) * np.subtract(y, ty)
-    ahead = np.minimum(0.0, along_axis + distance)
+    ahead = np.minimum(0.0, along_axis + distance) if distance > 0 else 0.0
     return navigation(x, y, frame_theta, np.add(tx, ahead * np.cos(tt)), np.add(ty, ahead * np.sin(tt)), tt)
 
 

@@ -95,11 +95,11 @@ class RobustOptions:
     pivot_lock: float = 0.9
     """The pivot drives once the wheel is past this share of the steering stop."""
     pivot_speed: float = 1.0
+    """Wheel speed while pivoting, m/s ..."""
     pivot_gain: float = 3.0
     """... and at most this × the heading still to turn, m/s per rad."""
     unwind_tolerance: float = 0.3
     """After a pivot the truck stands until its wheel is this close to the angle the next leg asks for, rad."""
-    """Wheel speed while pivoting, m/s."""
     carrot_distance: float = 2.0
     """The global law steers to the point this far ahead on the target's axis (0: to the target itself), m."""
     abeam_share: float = 0.3
@@ -124,7 +124,6 @@ class RobustOptions:
     """... but not below this share."""
     steer_rate: float = 1.2
     """Steering command slew limit, rad/s (the steering motor's rate)."""
-    local_hysteresis: float = 0.5
     reapproach_radius: float = 0.3
     """Closer than this to the goal outside Ω_l (heading off): re-approach, m."""
     stop_wait: float = 0.5
