@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from services.controller.law import wrap_angle
 from services.controller.params import Gains, RobustOptions
-from services.controller.robust_state import Array, RobustState, where, wrap
+from services.controller.robust_state import Array, RobustState, where
 
 
 def filter_pose(
@@ -32,7 +33,7 @@ def filter_pose(
     px = state.est_x + forward * np.cos(mid)
     py = state.est_y + forward * np.sin(mid)
     pt = state.est_theta + turn
-    ix, iy, it = np.subtract(x, px), np.subtract(y, py), wrap(np.subtract(theta, pt))
+    ix, iy, it = np.subtract(x, px), np.subtract(y, py), wrap_angle(np.subtract(theta, pt))
     # A growing window: the gain is 1 / (samples in the estimate), which at rest is the running mean, capped so
     # the estimate keeps following (1 / gain samples while moving, more at rest).
     moving = np.greater(np.abs(v), 1e-6)
@@ -44,5 +45,5 @@ def filter_pose(
     k_h = np.maximum(k_p, where(moving, options.filter_heading_gain_moving, options.filter_heading_gain_still))
     ex = where(restart, x, px + k_p * ix)
     ey = where(restart, y, py + k_p * iy)
-    et = wrap(where(restart, theta, pt + k_h * it))
+    et = wrap_angle(where(restart, theta, pt + k_h * it))
     return ex, ey, et, samples

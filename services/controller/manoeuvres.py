@@ -9,9 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.controller.law import Navigation, navigation
+from services.controller.law import Navigation, navigation, wrap_angle
 from services.controller.params import Gains, RobustOptions
-from services.controller.robust_state import Array, where, wrap
+from services.controller.robust_state import Array, where
 
 
 def staging_pose(
@@ -68,24 +68,37 @@ class Corridor:
     """The navigation variables with θ_e replaced by the heading error towards the axis, θ_e + atan(k_y y)."""
 
 
+def heading_room(rho: Array, options: RobustOptions) -> Array:
+    """The heading error the corridor admits at ``rho`` from its target: it shrinks towards the goal (what is
+    left at 0.1 m cannot be turned out)."""
+    return np.maximum(options.corridor_heading_min, options.corridor_heading * np.minimum(1.0, rho))
+
+
+def frame_navigation(
+    x: Array, y: Array, theta: Array, target: tuple[Array, Array, Array], reverse: Array
+) -> Navigation:
+    """Navigation variables in the frame of travel: a reversing truck is the same kinematics with θ + π."""
+    tx, ty, tt = target
+    return navigation(x, y, where(reverse, np.add(theta, np.pi), theta), tx, ty, where(reverse, np.add(tt, np.pi), tt))
+
+
 def corridor(nav: Navigation, was_local: Array, staging: Array, gains: Gains, options: RobustOptions) -> Corridor:
     """The corridor along the target's axis (lateral offset y < ``corridor_lateral``, heading within the room
     below, the target ahead, closer than ``corridor_length``) where the local law (25) runs on the heading error
     towards the axis θ_e + atan(k_y y): lateral offset and heading converge together as the truck drives in, and
     the global law's k_α α / v term, hypersensitive to noise at low speed, is not used near the goal."""
     y_frame = -nav.rho * np.sin(nav.phi)
-    # The heading error the corridor admits shrinks towards the goal (what is left at 0.1 m cannot be turned out).
-    heading_room = np.maximum(options.corridor_heading_min, options.corridor_heading * np.minimum(1.0, nav.rho))
+    room = heading_room(nav.rho, options)
     in_corridor = (
         np.less(nav.rho, options.corridor_length)
         & np.less(np.abs(y_frame), options.corridor_lateral)
-        & np.less(np.abs(nav.theta_e), heading_room)
+        & np.less(np.abs(nav.theta_e), room)
         & (np.greater(np.cos(nav.phi), 0.0) | np.less(nav.rho, gains.eps_p))
     )
     stay_corridor = (
         np.less(nav.rho, options.corridor_length * 1.2)
         & np.less(np.abs(y_frame), options.corridor_lateral * 2.0)
-        & np.less(np.abs(nav.theta_e), heading_room * 2.0)
+        & np.less(np.abs(nav.theta_e), room * 2.0)
     )
     local = where(was_local, stay_corridor, in_corridor) & ~np.asarray(staging, dtype=bool)
     # k_y scheduled with the planned speed (k_y = rate / |v|, at most ``axis_gain_max``): the lateral offset decays
@@ -108,10 +121,9 @@ def in_goal_corridor(
 ) -> Array:  # fmt: skip
     """On the way to the staging pose: already inside ``staging_exit`` of the goal's corridor (and at least
     ``min_distance`` from the goal), so the staging pose can be skipped."""
-    gx, gy, gt = goal
-    nav_g = navigation(x, y, where(reverse, np.add(theta, np.pi), theta), gx, gy, where(reverse, np.add(gt, np.pi), gt))
+    nav_g = frame_navigation(x, y, theta, goal, reverse)
     y_goal = -nav_g.rho * np.sin(nav_g.phi)
-    room = np.maximum(options.corridor_heading_min, options.corridor_heading * np.minimum(1.0, nav_g.rho))
+    room = heading_room(nav_g.rho, options)
     return (
         np.less(nav_g.rho, options.corridor_length)
         & np.greater(nav_g.rho, min_distance)
@@ -150,11 +162,11 @@ def staging_leg(
     forwards or in reverse whichever is nearer, drive to it by pure pursuit, then turn to the goal's heading."""
     sx, sy, _ = staging
     bearing = np.arctan2(np.subtract(sy, y), np.subtract(sx, x))
-    fwd_err, rev_err = wrap(bearing - theta), wrap(bearing - theta - np.pi)
+    fwd_err, rev_err = wrap_angle(bearing - theta), wrap_angle(bearing - theta - np.pi)
     margin = 0.5 * np.pi + options.direction_margin
     was_rev = np.asarray(was_reverse, dtype=bool)
     rho_s = np.hypot(np.subtract(sx, x), np.subtract(sy, y))
-    align_err = wrap(np.subtract(goal_theta, theta))  # the body's heading at the goal, either way of travel
+    align_err = wrap_angle(np.subtract(goal_theta, theta))  # the body's heading at the goal, either way of travel
     aligning = np.asarray(active, dtype=bool) & np.less(rho_s, options.staging_align_radius)
     reverse = where(was_rev, np.less(np.abs(rev_err), margin), np.greater(np.abs(fwd_err), margin))
     reverse = where(aligning, was_rev, reverse)  # turning on the spot: keep the frame (no wheel swing across)

@@ -33,6 +33,7 @@ from services.controller.law import Goal2D, choose_reverse, navigation, steer_gl
 from services.controller.manoeuvres import (
     carrot,
     corridor,
+    frame_navigation,
     frame_speed,
     in_goal_corridor,
     pivot,
@@ -95,7 +96,7 @@ def robust_update(
     reverse = choose_reverse(state.reverse, ex, ey, et, Goal2D(tx, ty, tt), gains)
     frame_theta = where(reverse, et + np.pi, et)
     frame_goal = where(reverse, tt + np.pi, tt)
-    nav = navigation(ex, ey, frame_theta, tx, ty, frame_goal)
+    nav = frame_navigation(ex, ey, et, (tx, ty, tt), reverse)
     to_goal = navigation(ex, ey, et, gx, gy, gt)
     lane = corridor(nav, was_local, staging, gains, options)
     local = lane.local

@@ -104,10 +104,6 @@ def where(condition: Array, a: Array, b: Array) -> Array:
     return np.where(condition, a, b)
 
 
-def wrap(angle: Array) -> Array:
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
-
-
 @dataclass(frozen=True)
 class RobustOutput:
     v: Array
