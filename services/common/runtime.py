@@ -15,7 +15,7 @@ from types import FrameType, TracebackType
 from typing import Any, TypeVar
 
 from schemas import Message, MessageRejected, decode
-from schemas.keys import ALIVE, HEALTH, KeySpec
+from schemas.keys import ALIVE, HEALTH, KeySpec, check_vehicle
 from services.common.health import HealthTracker
 from services.common.zenoh_config import ZenohSettings
 
@@ -97,13 +97,7 @@ class ServiceRuntime:
 
     def install_signal_handlers(self) -> None:
         """SIGINT and SIGTERM set ``stop_event`` (call from the main thread)."""
-
-        def handler(signum: int, frame: FrameType | None) -> None:
-            log.info("%s: signal %d, stopping", self.service, signum)
-            self.stop_event.set()
-
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
+        stop_on_signals(self.stop_event, self.service)
 
     @property
     def session(self) -> Any:
@@ -202,6 +196,25 @@ class ServiceRuntime:
                 log.exception("%s: health publication failed", self.service)
 
 
+def stop_on_signals(stop: threading.Event, name: str) -> None:
+    """SIGINT and SIGTERM set ``stop`` (call from the main thread)."""
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        log.info("%s: signal %d, stopping", name, signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def check_vehicles(names: list[str]) -> list[str]:
+    """The vehicle ids of a multi-vehicle process, each valid and named once (``ValueError`` otherwise)."""
+    vehicles = [check_vehicle(name) for name in names]
+    if len(set(vehicles)) != len(vehicles):
+        raise ValueError(f"a vehicle is named twice: {vehicles}")
+    return vehicles
+
+
 LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
 
@@ -230,13 +243,7 @@ def run_services(service: str, bodies: dict[str, Callable[[ServiceRuntime], None
     session: Any = zenoh.open(settings.build())
     stop = threading.Event()
     failed: list[str] = []
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        log.info("%s: signal %d, stopping %d vehicles", service, signum, len(bodies))
-        stop.set()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    stop_on_signals(stop, f"{service} ({len(bodies)} vehicles)")
 
     def run_one(vehicle: str, body: Callable[[ServiceRuntime], None]) -> None:
         try:

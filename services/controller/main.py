@@ -16,8 +16,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
-from schemas.keys import check_vehicle
-from services.common.runtime import ServiceRuntime, run_services, setup_logging
+from services.common.runtime import ServiceRuntime, check_vehicles, run_services, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.controller.goals import ControllerConfig
 from services.controller.service import ControllerService
@@ -42,9 +41,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     try:
-        vehicles = [check_vehicle(v) for v in args.vehicle]
-        if len(set(vehicles)) != len(vehicles):
-            raise ValueError(f"a vehicle is named twice: {vehicles}")
+        vehicles = check_vehicles(args.vehicle)
         configs = {}
         for vehicle in vehicles:
             config = ControllerConfig.from_file(args.config, vehicle) if args.config else ControllerConfig(vehicle)

@@ -15,8 +15,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from schemas.keys import check_vehicle
-from services.common.runtime import ServiceRuntime, run_services, setup_logging
+from services.common.runtime import ServiceRuntime, check_vehicles, run_services, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.plc.link import PlcLinkConfig
 from services.plc.registers import DEFAULT_MAP, RegisterMapError, load_map
@@ -75,11 +74,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     try:
-        vehicles = [check_vehicle(v) for v in args.vehicle]
+        vehicles = check_vehicles(args.vehicle)
         if len(args.port) != len(vehicles):
             raise ValueError(f"give one --port per --vehicle ({len(vehicles)} vehicles, {len(args.port)} ports)")
-        if len(set(vehicles)) != len(vehicles):
-            raise ValueError(f"a vehicle is named twice: {vehicles}")
         if args.timeout * (args.retries + 1) * 2 >= 1.0 / args.rate + 0.5:
             raise ValueError("--timeout × tries must stay well within the cycle")
         configs = [
