@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from services.controller.law import MODE_LOCAL, Command, Goal2D, Real, initial_state, update, wrap_angle
+from services.controller.backend import Real
+from services.controller.law import MODE_LOCAL, Command, Goal2D, initial_state, update, wrap_angle
 from services.controller.params import ControlParams
 from sim.disturbances import InputDisturbance, MeasurementNoise, NoiseDraw, draw_noise
 from sim.motors import MotorLimits, MotorState, motors_step

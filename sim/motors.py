@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.controller.law import Real
+from services.controller.backend import Real
 
 
 @dataclass(frozen=True)

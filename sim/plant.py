@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.controller.law import Real, wrap_angle
+from services.controller.backend import Real
+from services.controller.law import wrap_angle
 
 WHEELBASE = 1.2
 """l of the paper's truck, m."""

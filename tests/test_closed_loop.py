@@ -57,9 +57,11 @@ def test_batch_equals_single_runs_for_the_same_seeds() -> None:
     s = scenario("paper-experiment")
     batch = simulate_batch(s, 6, seed=11, chunk=4)  # two chunks: chunking must not matter either
     for i in range(6):
+        # A single run's law runs on floats (math), the batch's on arrays (numpy): equal up to the rounding
+        # the two libms differ by, accumulated over the run.
         single = simulate(s, seed=11, index=i).metrics
         for name in ("final_x", "final_y", "final_theta", "steering_variation_tail", "switches"):
-            assert float(single[name]) == pytest.approx(float(batch.metrics[name][i]), abs=1e-12), name
+            assert float(single[name]) == pytest.approx(float(batch.metrics[name][i]), rel=1e-9, abs=1e-9), name
 
 
 def test_ring_batch_uses_every_start_pose_and_matches_single_runs() -> None:
@@ -67,7 +69,7 @@ def test_ring_batch_uses_every_start_pose_and_matches_single_runs() -> None:
     batch = simulate_batch(s, 5, seed=2)
     assert np.array_equal(batch.starts, np.array(ring_starts()[:5]))
     single = simulate(s, seed=2, index=3)
-    assert float(single.metrics["final_x"]) == pytest.approx(float(batch.metrics["final_x"][3]), abs=1e-12)
+    assert float(single.metrics["final_x"]) == pytest.approx(float(batch.metrics["final_x"][3]), abs=1e-9)
 
 
 def test_ring_covers_distances_bearings_and_headings() -> None:

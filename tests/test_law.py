@@ -250,17 +250,45 @@ def test_navigation_is_invariant_to_adding_2pi_to_theta(x: float, y: float, thet
         assert abs(diff) < 1e-9
 
 
-def test_array_batch_equals_scalar_calls() -> None:
+@pytest.mark.parametrize(
+    "params",
+    [
+        ControlParams(gains=EXP),
+        ControlParams(controller="global", gains=EXP),
+        ControlParams(gains=EXP, options=Options(hysteresis=0.5, settle=True, settle_dwell=0.2)),
+    ],
+    ids=["hybrid", "global", "hybrid-settle"],
+)
+def test_float_backend_equals_array_backend(params: ControlParams) -> None:
+    """The controller service runs the law on floats (``math``), the simulator on arrays (numpy): the same law.
+
+    Each truck drives 60 samples towards the goal (so Ω_l, its hysteresis and the settle memory are crossed);
+    the two backends agree to rounding (the libm and numpy may differ in the last bit), and floats stay floats.
+    """
     rng = np.random.default_rng(5)
-    xs, ys = rng.uniform(-6, 6, 200), rng.uniform(-6, 6, 200)
-    ths = rng.uniform(-math.pi, math.pi, 200)
-    xs[:3] = 0.0
-    ys[:3] = 0.0
-    params = ControlParams(gains=EXP)
+    n = 40
+    xs, ys = rng.uniform(-3, 3, n), rng.uniform(-3, 3, n)
+    ths = rng.uniform(-math.pi, math.pi, n)
+    xs[:3], ys[:3] = 0.0, 0.0  # at the goal's position: ρ = 0
+    xs[3:6], ys[3:6], ths[3:6] = 0.01, 0.005, 0.004  # inside Ω_l from the start
     goal = Goal2D(0.0, 0.0, 0.0)
-    _, batch = update(initial_state((200,)), xs, ys, ths, goal, params, 0.1)
-    for i in range(200):
-        _, one = update(initial_state(), float(xs[i]), float(ys[i]), float(ths[i]), goal, params, 0.1)
-        assert float(one.v) == batch.v[i]  # type: ignore[index]
-        assert float(one.delta) == batch.delta[i]  # type: ignore[index]
-        assert int(one.mode) == batch.mode[i]  # type: ignore[index]
+    batch_state = initial_state((n,))
+    one_states = [initial_state() for _ in range(n)]
+    modes_seen = set()
+    for _ in range(60):
+        batch_state, batch = update(batch_state, xs, ys, ths, goal, params, 0.1)
+        for i in range(n):
+            one_states[i], one = update(one_states[i], float(xs[i]), float(ys[i]), float(ths[i]), goal, params, 0.1)
+            assert type(one.v) is float and type(one.delta) is float
+            assert one.v == pytest.approx(batch.v[i], rel=1e-12, abs=1e-12)  # type: ignore[index]
+            assert one.delta == pytest.approx(batch.delta[i], rel=1e-12, abs=1e-12)  # type: ignore[index]
+            assert one.V_g == pytest.approx(batch.V_g[i], rel=1e-12, abs=1e-12)  # type: ignore[index]
+            assert int(one.mode) == batch.mode[i]  # type: ignore[index]
+            modes_seen.add(int(one.mode))
+        # A crude step of the kinematics (same for both), so the memory sees a trajectory.
+        v, delta = np.asarray(batch.v), np.asarray(batch.delta)
+        xs = xs + 0.1 * v * np.cos(ths)
+        ys = ys + 0.1 * v * np.sin(ths)
+        ths = ths + 0.1 * v * np.tan(delta) / EXP.l
+    assert (MODE_LOCAL in modes_seen) == (params.controller == "hybrid")
+    assert (MODE_SETTLED in modes_seen) == params.options.settle

@@ -1,7 +1,8 @@
 """The hybrid feedback control law of Widyotriatmo, Hong and Prayudhi (2010), as pure functions.
 
-Every function works on Python floats and, element-wise, on numpy arrays of any shape (a batch of trucks),
-so the controller service and the vectorised simulator share one implementation.
+Every function works on Python floats (with ``math``) and, element-wise, on numpy arrays of any shape (a batch
+of trucks), so the controller service and the vectorised simulator share one implementation
+(``services.controller.backend`` picks the operations by the inputs' type).
 
 Equations (numbers as in the paper):
 
@@ -21,15 +22,13 @@ V̇_g2 = −k_α α² cos δ of the derivation.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, TypeAlias
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from services.controller.backend import SCALAR, Flag, Real, backend
 from services.controller.params import ControlParams, Gains
-
-Real: TypeAlias = float | NDArray[np.float64]
-Flag: TypeAlias = bool | NDArray[np.bool_]
 
 MODE_GLOBAL = 0
 MODE_LOCAL = 1
@@ -40,9 +39,12 @@ MODE_NAMES = ("global", "local", "settled", "staging")
 
 def wrap_angle(angle: Real) -> Real:
     """Wrap to (−π, π]."""
-    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
-    # mod() may round up to 2π for inputs just above −π; fold that case back to π.
-    return np.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
+    xp = backend(angle)
+    value = float(angle) if xp is SCALAR else np.asarray(angle, dtype=float)
+    wrapped = np.pi - (np.pi - value) % (2.0 * np.pi)
+    # % may round up to 2π for inputs just above −π; fold that case back to π.
+    result: Real = xp.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
+    return result
 
 
 @dataclass(frozen=True)
@@ -57,11 +59,16 @@ class Navigation:
 
 def navigation(x: Real, y: Real, theta: Real, goal_x: Real, goal_y: Real, goal_theta: Real) -> Navigation:
     """ρ, φ, α, θ_e of eqs. (4)–(6), angles wrapped to (−π, π]; at ρ = 0 the bearing is taken as 0."""
-    dx = np.subtract(goal_x, x)
-    dy = np.subtract(goal_y, y)
-    rho = np.hypot(dx, dy)
-    phi = wrap_angle(np.arctan2(dy, dx) - goal_theta)
-    theta_e = wrap_angle(np.subtract(theta, goal_theta))
+    xp = backend(x, y, theta, goal_x, goal_y, goal_theta)
+    if xp is not SCALAR:
+        x, y, theta, goal_x, goal_y, goal_theta = (
+            np.asarray(value, dtype=float) for value in (x, y, theta, goal_x, goal_y, goal_theta)
+        )
+    dx = goal_x - x
+    dy = goal_y - y
+    rho = xp.hypot(dx, dy)
+    phi = wrap_angle(xp.atan2(dy, dx) - goal_theta)
+    theta_e = wrap_angle(theta - goal_theta)
     alpha = wrap_angle(phi - theta_e)
     return Navigation(rho, phi, alpha, theta_e)
 
@@ -78,13 +85,15 @@ def lyapunov_local(nav: Navigation) -> Real:
 
 def drive_speed(nav: Navigation, gains: Gains) -> Real:
     """Drive law (11), v = k_v ρ cos α, saturated to |v| ≤ v_max."""
-    return np.clip(gains.k_v * nav.rho * np.cos(nav.alpha), -gains.v_max, gains.v_max)
+    xp = backend(nav.rho, nav.alpha)
+    return xp.clip(gains.k_v * nav.rho * xp.cos(nav.alpha), -gains.v_max, gains.v_max)
 
 
 def _atan_of_ratio(num: Real, den: Real) -> Real:
     """atan(num / den) without dividing: finite for den = 0 (±π/2, or 0 when num = 0 too)."""
-    sign = np.where(np.less(den, 0.0), -1.0, 1.0)
-    return np.arctan2(num * sign, np.abs(den))
+    xp = backend(num, den)
+    sign = xp.where(den < 0.0, -1.0, 1.0)
+    return xp.atan2(num * sign, xp.abs(den))
 
 
 def steer_global(nav: Navigation, v: Real, gains: Gains) -> Real:
@@ -94,25 +103,27 @@ def steer_global(nav: Navigation, v: Real, gains: Gains) -> Real:
     with k = k_α for (13) and k = k_α / k_v for (18).
     """
     k = gains.k_alpha if gains.steering_form == "derived" else gains.k_alpha / gains.k_v
-    sinc_alpha = np.sinc(np.divide(nav.alpha, np.pi))
+    sinc_alpha = backend(nav.alpha).sinc(nav.alpha)
     num = gains.l * (k * nav.alpha * nav.rho + v * (nav.alpha + gains.k_phi * nav.phi) * sinc_alpha)
-    den = np.multiply(v, nav.rho)
+    den = v * nav.rho
     return -_atan_of_ratio(num, den)
 
 
 def steer_local(nav: Navigation, v: Real, gains: Gains) -> Real:
     """Local steering law (25), δ_l = atan(l k_θ θ_e / (k_v v)), before saturation."""
-    return _atan_of_ratio(gains.l * gains.k_theta * nav.theta_e, gains.k_v * np.asarray(v))
+    return _atan_of_ratio(gains.l * gains.k_theta * nav.theta_e, gains.k_v * v)
 
 
 def in_local_set(nav: Navigation, gains: Gains, was_local: Flag = False, hysteresis: float = 0.0) -> Flag:
     """Membership of Ω_l = {ρ < ε_p, |θ_e| < ε_θe}; with hysteresis the set grows by (1 + h) once inside."""
-    enter = np.less(nav.rho, gains.eps_p) & np.less(np.abs(nav.theta_e), gains.eps_theta)
+    xp = backend(nav.rho, nav.theta_e)
+    enter: Flag = (nav.rho < gains.eps_p) & (xp.abs(nav.theta_e) < gains.eps_theta)
     if hysteresis <= 0.0:
         return enter
     grow = 1.0 + hysteresis
-    stay = np.less(nav.rho, gains.eps_p * grow) & np.less(np.abs(nav.theta_e), gains.eps_theta * grow)
-    return np.where(was_local, stay, enter)
+    stay = (nav.rho < gains.eps_p * grow) & (xp.abs(nav.theta_e) < gains.eps_theta * grow)
+    inside: Flag = xp.where(was_local, stay, enter)
+    return inside
 
 
 @dataclass(frozen=True)
@@ -167,14 +178,16 @@ DIRECTION_HYSTERESIS = 0.6
 def choose_reverse(was_reverse: Flag, x: Real, y: Real, theta: Real, goal: Goal2D, gains: Gains) -> Flag:
     """Drive in reverse when the reversed truck reaches the goal more cheaply (with hysteresis)."""
     forward = navigation(x, y, theta, goal.x, goal.y, goal.theta)
-    backward = navigation(x, y, np.add(theta, np.pi), goal.x, goal.y, np.add(goal.theta, np.pi))
+    backward = navigation(x, y, theta + np.pi, goal.x, goal.y, goal.theta + np.pi)
+    xp = backend(forward.rho)
     cost_f = gains.k_phi * forward.phi**2 + forward.alpha**2
     cost_r = gains.k_phi * backward.phi**2 + backward.alpha**2
-    switch_to_reverse = np.less(cost_r, DIRECTION_HYSTERESIS * cost_f)
-    switch_to_forward = np.less(cost_f, DIRECTION_HYSTERESIS * cost_r)
-    wanted = np.where(was_reverse, ~switch_to_forward, switch_to_reverse)
-    far = np.greater(forward.rho, 2.0 * gains.eps_p)
-    return np.where(far, wanted, was_reverse)
+    switch_to_reverse = cost_r < DIRECTION_HYSTERESIS * cost_f
+    switch_to_forward = cost_f < DIRECTION_HYSTERESIS * cost_r
+    wanted = xp.where(was_reverse, xp.logical_not(switch_to_forward), switch_to_reverse)
+    far = forward.rho > 2.0 * gains.eps_p
+    reverse: Flag = xp.where(far, wanted, was_reverse)
+    return reverse
 
 
 def update(
@@ -198,32 +211,31 @@ def update(
         return _update_robust(state, x, y, theta, goal, params, dt, odometry)
     gains, options = params.gains, params.options
     nav = navigation(x, y, theta, goal.x, goal.y, goal.theta)
+    xp = backend(nav.rho)
     v = drive_speed(nav, gains)
     local: Flag
     delta_raw: Real
     if params.controller == "hybrid":
         local = in_local_set(nav, gains, state.local, options.hysteresis)
-        delta_raw = np.where(local, steer_local(nav, v, gains), steer_global(nav, v, gains))
+        delta_raw = xp.where(local, steer_local(nav, v, gains), steer_global(nav, v, gains))
     else:
         local = np.zeros(np.shape(nav.rho), dtype=bool) if np.ndim(nav.rho) else False
         delta_raw = steer_global(nav, v, gains)
-    delta = np.clip(delta_raw, -gains.delta_max, gains.delta_max)
-    mode = np.where(local, MODE_LOCAL, MODE_GLOBAL)
+    delta = xp.clip(delta_raw, -gains.delta_max, gains.delta_max)
+    mode = xp.where(local, MODE_LOCAL, MODE_GLOBAL)
 
     settled: Flag = state.settled
     settle_time: Real = state.settle_time
     if options.settle:
-        err_p, err_h = nav.rho, np.abs(nav.theta_e)
-        inside = np.less(err_p, options.settle_position) & np.less(err_h, options.settle_heading)
-        settle_time = np.where(inside, np.add(state.settle_time, dt), 0.0)
+        err_p, err_h = nav.rho, xp.abs(nav.theta_e)
+        inside = (err_p < options.settle_position) & (err_h < options.settle_heading)
+        settle_time = xp.where(inside, state.settle_time + dt, 0.0)
         release = options.settle_release
-        outside = np.greater(err_p, release * options.settle_position) | np.greater(
-            err_h, release * options.settle_heading
-        )
-        settled = (np.asarray(state.settled) & ~outside) | np.greater_equal(settle_time, options.settle_dwell)
-        v = np.where(settled, 0.0, v)
-        delta = np.where(settled, state.delta_hold, delta)
-        mode = np.where(settled, MODE_SETTLED, mode)
+        outside = (err_p > release * options.settle_position) | (err_h > release * options.settle_heading)
+        settled = (state.settled & xp.logical_not(outside)) | (settle_time >= options.settle_dwell)
+        v = xp.where(settled, 0.0, v)
+        delta = xp.where(settled, state.delta_hold, delta)
+        mode = xp.where(settled, MODE_SETTLED, mode)
 
     new_state = LawState(local=local, settled=settled, settle_time=settle_time, delta_hold=delta)
     command = Command(v=v, delta=delta, mode=mode, nav=nav, V_g=lyapunov_global(nav, gains), V_l=lyapunov_local(nav))

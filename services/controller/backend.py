@@ -1,0 +1,115 @@
+"""The two backends of the one control law: ``math`` on Python floats (one truck, the controller service) and
+numpy element-wise on arrays (a batch of trucks, the simulator and Monte Carlo).
+
+The law is written once against the few operations below plus Python's operators (``+ - * / % < &``, which
+mean the same on floats and arrays); :func:`backend` picks by the inputs' type. On floats, ``math`` is ~10×
+faster than numpy's 0-d arrays, which matters on the pose → command path (and more so in a process that sleeps
+between poses, where numpy's larger code path runs with cold caches).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Protocol, TypeAlias
+
+import numpy as np
+from numpy.typing import NDArray
+
+Real: TypeAlias = float | NDArray[np.float64]
+Flag: TypeAlias = bool | NDArray[np.bool_]
+
+
+class Ops(Protocol):
+    """What the law needs beyond Python's operators."""
+
+    def hypot(self, dx: Any, dy: Any) -> Real: ...
+    def atan2(self, y: Any, x: Any) -> Real: ...
+    def cos(self, angle: Any) -> Real: ...
+    def sin(self, angle: Any) -> Real: ...
+    def abs(self, value: Any) -> Real: ...
+    def where(self, condition: Any, if_true: Any, if_false: Any) -> Any:
+        """``if_true`` where ``condition`` holds, else ``if_false`` (both are evaluated)."""
+
+    def clip(self, value: Any, low: Any, high: Any) -> Real: ...
+    def sinc(self, value: Any) -> Real:
+        """sin(x) / x, 1 at 0 (unnormalised, unlike ``np.sinc``)."""
+
+    def logical_not(self, value: Any) -> Flag: ...
+
+
+class ScalarOps:
+    """Python floats and bools, with ``math``."""
+
+    hypot = staticmethod(math.hypot)
+    atan2 = staticmethod(math.atan2)
+    cos = staticmethod(math.cos)
+    sin = staticmethod(math.sin)
+    abs = staticmethod(abs)
+
+    @staticmethod
+    def where(condition: Any, if_true: Any, if_false: Any) -> Any:
+        return if_true if condition else if_false
+
+    @staticmethod
+    def clip(value: Any, low: Any, high: Any) -> Any:
+        return low if value < low else high if value > high else value
+
+    @staticmethod
+    def sinc(value: Any) -> Any:
+        return math.sin(value) / value if value != 0.0 else 1.0
+
+    @staticmethod
+    def logical_not(value: Any) -> Any:
+        return not value
+
+
+class ArrayOps:
+    """numpy arrays, element-wise (0-d arrays included)."""
+
+    @staticmethod
+    def hypot(dx: Any, dy: Any) -> Any:
+        return np.hypot(dx, dy)
+
+    @staticmethod
+    def atan2(y: Any, x: Any) -> Any:
+        return np.arctan2(y, x)
+
+    @staticmethod
+    def cos(angle: Any) -> Any:
+        return np.cos(angle)
+
+    @staticmethod
+    def sin(angle: Any) -> Any:
+        return np.sin(angle)
+
+    @staticmethod
+    def abs(value: Any) -> Any:
+        return np.abs(value)
+
+    @staticmethod
+    def where(condition: Any, if_true: Any, if_false: Any) -> Any:
+        return np.where(condition, if_true, if_false)
+
+    @staticmethod
+    def clip(value: Any, low: Any, high: Any) -> Any:
+        return np.clip(value, low, high)
+
+    @staticmethod
+    def sinc(value: Any) -> Any:
+        return np.sinc(np.divide(value, np.pi))
+
+    @staticmethod
+    def logical_not(value: Any) -> Any:
+        return np.logical_not(value)
+
+
+SCALAR: Ops = ScalarOps()
+ARRAY: Ops = ArrayOps()
+
+
+def backend(*values: Any) -> Ops:
+    """``SCALAR`` when every value is a Python number (numpy scalars are floats too), else ``ARRAY``."""
+    for value in values:
+        if not isinstance(value, float | int):
+            return ARRAY
+    return SCALAR
