@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import json
-from typing import TypeVar
+import math
+from typing import Any, TypeVar
 
 from pydantic import ValidationError
 
@@ -35,15 +36,28 @@ def decode(model: type[M], payload: bytes | bytearray | memoryview | str) -> M:
     except ValidationError as error:
         if any(item["type"] == "json_invalid" for item in error.errors()):
             raise MessageRejected("malformed_json", str(error.errors()[0]["msg"])) from error
-        raise MessageRejected(_reason(error), _summary(error)) from error
+        raise MessageRejected(_reason(error), _summary(error, model)) from error
 
 
-def _summary(error: ValidationError) -> str:
+def _summary(error: ValidationError, model: type[Message]) -> str:
     parts = []
     for item in error.errors()[:3]:
         loc = ".".join(str(part) for part in item["loc"]) or "message"
-        parts.append(f"{loc}: {item['msg']}")
+        parts.append(_explain(loc, item, model))
     return "; ".join(parts)
+
+
+def _explain(loc: str, item: Any, model: type[Message]) -> str:
+    """The error as a person needs it: what is wrong with the message, and what to do about it."""
+    kind, value = item["type"], item.get("input")
+    if loc == "schema" and kind == "literal_error":
+        return f"schema is {value!r}, expected {model.SCHEMA!r} (a message of another type)"
+    if loc == "version":
+        return f"{model.SCHEMA} version {value!r} is not supported (expected {model.VERSION})"
+    limits = item.get("ctx", {})
+    if kind in ("greater_than", "less_than_equal") and limits.get("gt", limits.get("le")) in (-math.pi, math.pi):
+        return f"{loc}: angle {value!r} rad is outside (-pi, pi]; wrap it before sending"
+    return f"{loc}: {item['msg']}"
 
 
 def encode(message: Message) -> bytes:

@@ -184,8 +184,10 @@ def test_unknown_fields_are_rejected() -> None:
 
 @pytest.mark.parametrize("angle", [math.pi + 1e-9, -math.pi, 4.0, -7.0])
 def test_out_of_range_angles_are_rejected(angle: float) -> None:
-    with pytest.raises(ValidationError, match=r"outside \(-pi, pi\]"):
+    with pytest.raises(ValidationError, match="theta"):
         Goal(**{**EXAMPLES[Goal], "theta": angle})
+    with pytest.raises(MessageRejected, match=r"theta: angle .* rad is outside \(-pi, pi\]; wrap it before sending"):
+        decode(Goal, json.dumps({**EXAMPLES[Goal], "theta": angle}).encode())
 
 
 def test_pi_itself_is_a_valid_angle() -> None:
