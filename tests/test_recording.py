@@ -34,8 +34,10 @@ def test_writer_and_reader_round_trip_on_bytesio() -> None:
     writer.metadata("forkfleet.test", {"answer": 42})
     for i in range(50):
         writer.write("fleet/forklift-1/pose", pose(i), log_time=2_000_000 + i)
-    assert writer.write("fleet/forklift-1/pose", b'{"x": "not a pose"}', log_time=3_000_000) is False
+    assert writer.write("fleet/forklift-1/pose", b'{"stamp": 77, "x": "not a pose"}', log_time=3_000_000) is False
     writer.write("fleet/forklift-1/unknown/topic", b"raw", log_time=3_000_001)
+    counts = writer.counts["fleet/forklift-1/pose"]
+    assert (counts.written, counts.invalid) == (51, 1)
     writer.finish()
     buffer.seek(0)
     report = ReadReport()
@@ -49,6 +51,10 @@ def test_writer_and_reader_round_trip_on_bytesio() -> None:
     channels = {c.id: c for c in reader.get_summary().channels.values()}  # type: ignore[union-attr]
     flagged = [c for c in channels.values() if c.metadata.get(INVALID_FLAG) == "true"]
     assert len(flagged) == 1 and flagged[0].topic == "fleet/forklift-1/pose" and flagged[0].schema_id == 0
+    buffer.seek(0)
+    kept = [m for _, c, m in make_reader(buffer).iter_messages() if c.id == flagged[0].id]
+    assert [m.data for m in kept] == [b'{"stamp": 77, "x": "not a pose"}']
+    assert kept[0].publish_time == 77  # the invalid payload's own stamp, read without validating it
     schemas = reader.get_summary().schemas  # type: ignore[union-attr]
     assert {s.name for s in schemas.values()} == {"forkfleet.Pose2D"}
     assert stamp_of(b'{"schema":"x","stamp":17,"x":1}') == 17 and stamp_of(b"{}") is None

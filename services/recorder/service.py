@@ -145,25 +145,28 @@ class Recorder:
 
     def _drain(self, batch: int = 5_000) -> int:
         """Write what the channel holds (up to ``batch`` samples); returns how many were written."""
-        assert self._writer is not None
-        written = 0
+        writer = self._writer
+        assert writer is not None
+        receive = self.subscriber.try_recv
         totals = self.totals
+        written = 0
         while written < batch:
-            sample = self.subscriber.try_recv()
+            sample = receive()
             if sample is None:
                 break
             key = str(sample.key_expr)
             payload = sample.payload.to_bytes()
-            valid = self._writer.write(key, payload, now_ns())
-            if valid and key.endswith("/params"):
-                self._note_params(key, payload)
+            valid = writer.write(key, payload, now_ns())
             counts = totals.get(key)
             if counts is None:
                 with self._lock:
                     counts = totals.setdefault(key, TopicCounts())
             counts.received += 1
             counts.written += 1
-            counts.invalid += 0 if valid else 1
+            if not valid:
+                counts.invalid += 1
+            elif key.endswith("/params"):
+                self._note_params(key, payload)
             written += 1
         return written
 

@@ -79,28 +79,40 @@ class RecordingWriter:
             )
         return self._channels[handle]
 
+    def _topic(self, key: str) -> tuple[TopicCounts, type[Message] | None]:
+        """This key's counts and model (``None``: not a forkfleet key), looked up once per file."""
+        found = match_key(key, self.root)
+        model = found.spec.model if found is not None else None
+        self._models[key] = model
+        return self.counts.setdefault(key, TopicCounts()), model
+
     def write(self, key: str, payload: bytes, log_time: int) -> bool:
-        """Write one sample; returns False when it failed its schema (it is written all the same)."""
-        counts = self.counts.setdefault(key, TopicCounts())
-        if key not in self._models:
-            found = match_key(key, self.root)
-            self._models[key] = found.spec.model if found is not None else None
-        model = self._models[key]
+        """Write one sample; returns False when it failed its schema (it is written all the same).
+
+        The hot path of the recorder: one dictionary lookup per key, validation by pydantic-core alone, the
+        publish time taken from the validated message.
+        """
+        counts = self.counts.get(key)
+        if counts is None:
+            counts, model = self._topic(key)
+        else:
+            model = self._models[key]
         valid = True
-        if self.validate and model is not None:
+        publish_time: int | None = None
+        if model is not None and self.validate:
             try:
-                model.model_validate_json(payload)
+                publish_time = getattr(model.__pydantic_validator__.validate_json(payload), "stamp", None)
             except ValidationError:
                 valid = False
                 counts.invalid += 1
-        publish_time = stamp_of(payload) or log_time
+        if publish_time is None:
+            publish_time = stamp_of(payload) or log_time
+        channel = self._channels.get((key, not valid))
+        if channel is None:
+            channel = self._channel(key, model, not valid)
         self._sequence += 1
         self.writer.add_message(
-            self._channel(key, model, not valid),
-            log_time=log_time,
-            data=payload,
-            publish_time=publish_time,
-            sequence=self._sequence,
+            channel, log_time=log_time, data=payload, publish_time=publish_time, sequence=self._sequence
         )
         counts.written += 1
         self.bytes_written += len(payload)

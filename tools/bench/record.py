@@ -26,12 +26,16 @@ from services.common.zenoh_config import client_config, free_port
 from tools.bench.report import BenchReport, Figure
 from tools.replay.read import ReadReport, read_files
 
-RATES = (5_000, 10_000, 20_000, 40_000, 60_000, 80_000, 120_000)
+SHARES = (0.1, 0.25, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+"""Publish rates tried, as shares of the raw writer's rate measured in the same run."""
 STEP_SECONDS = 2.0
+RAW_REPEATS = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--record-messages", type=int, default=20_000, help="messages per throughput step")
+    parser.add_argument(
+        "--record-messages", type=int, default=100_000, help="messages the raw writer writes (and the least per step)"
+    )
     parser.add_argument("--record-trucks", type=int, default=50, help="trucks in the fleet load")
 
 
@@ -40,6 +44,11 @@ def payload(i: int) -> bytes:
 
 
 def raw_writer_rate(count: int, folder: Path) -> float:
+    """Messages per second the mcap writer alone takes (the best of ``RAW_REPEATS`` runs: the baseline errs high)."""
+    return max(_raw_writer_once(count, folder) for _ in range(RAW_REPEATS))
+
+
+def _raw_writer_once(count: int, folder: Path) -> float:
     payloads = [payload(i) for i in range(count)]
     with (folder / "raw.mcap").open("wb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD)
@@ -201,10 +210,9 @@ def run(args: argparse.Namespace) -> BenchReport:
         try:
             best = 0.0
             steps: list[str] = []
-            for rate in RATES:
-                sent, got, achieved = rate_step(
-                    stack, rate, max(args.record_messages, int(rate * STEP_SECONDS)), folder
-                )
+            for share in SHARES:
+                rate = int(share * raw)
+                sent, got, achieved = rate_step(stack, rate, int(rate * STEP_SECONDS), folder)
                 steps.append(f"{rate}/s asked, {achieved:.0f}/s sent: {got}/{sent}")
                 if got != sent:
                     break
