@@ -1,8 +1,12 @@
 """``forkfleet bench record``: the recorder process against the raw mcap writer, and a 50-truck load.
 
-- Throughput: the raw mcap writer writes N pre-encoded payloads to a file (baseline); the real recorder on a
-  real router receives the same payloads published at increasing rates; the figure is the highest rate it keeps
-  with zero loss (every message in the file).
+- Throughput: the raw mcap writer writes N pre-encoded payloads to a file (baseline, best of 3); the real
+  recorder on a real router receives the same payloads published at increasing rates (shares of the baseline).
+  The figure is the highest rate it sustains with zero loss (every message in the file): the bench's publisher
+  uses congestion control ``BLOCK``, so a recorder that falls behind slows the publisher instead of having
+  messages dropped in the network, and the rate achieved is the rate the recorder takes end to end. (On 2 cores
+  the Python publisher takes a core of its own: with ``DROP``, the fleet's default, short stalls of the shared
+  CPU drop messages in Zenoh's queues before the recorder sees them; that rate is reported beside it.)
 - Fleet load: 50 trucks × every topic at its rate (pose, cmd, state, truth 10 Hz; feedback 20 Hz; health 1 Hz
   × 3 services) for 10 s; zero loss expected.
 """
@@ -26,8 +30,11 @@ from services.common.zenoh_config import client_config, free_port
 from tools.bench.report import BenchReport, Figure
 from tools.replay.read import ReadReport, read_files
 
-SHARES = (0.1, 0.25, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+SHARES = (0.25, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 """Publish rates tried, as shares of the raw writer's rate measured in the same run."""
+DROP_SHARES = (0.1, 0.2, 0.3, 0.4, 0.5)
+KEEP_UP = 0.95
+"""A step is sustained when the publisher achieved this share of the rate asked (and nothing was lost)."""
 STEP_SECONDS = 2.0
 RAW_REPEATS = 3
 
@@ -121,11 +128,14 @@ def recorded(out: Path, prefix: str) -> int:
     return sum(1 for r in read_files(sorted(out.glob("*.mcap")), ReadReport()) if r.topic.startswith(prefix))
 
 
-def rate_step(stack: Stack, rate: int, count: int, folder: Path) -> tuple[int, int, float]:
+def rate_step(stack: Stack, rate: int, count: int, folder: Path, block: bool = True) -> tuple[int, int, float]:
     """Publish ``count`` messages paced at ``rate``; returns (sent, recorded, achieved rate)."""
-    out = folder / f"rate-{rate}"
+    import zenoh
+
+    out = folder / f"rate-{rate}-{'block' if block else 'drop'}"
     stack.start_recorder(out)
-    publisher = stack.session.declare_publisher("fleet/bench-1/pose")
+    control = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+    publisher = stack.session.declare_publisher("fleet/bench-1/pose", congestion_control=control)
     payloads = [payload(i) for i in range(count)]
     begin = time.perf_counter()
     batch = max(1, rate // 1000)
@@ -140,6 +150,24 @@ def rate_step(stack: Stack, rate: int, count: int, folder: Path) -> tuple[int, i
     time.sleep(1.0)
     stack.stop_recorder()
     return count, recorded(out, "fleet/bench-1/pose"), achieved
+
+
+def rate_series(
+    stack: Stack, raw: float, shares: tuple[float, ...], folder: Path, block: bool
+) -> tuple[float, list[str]]:
+    """The highest rate sustained with zero loss over ``shares`` of the raw rate, and a line per step."""
+    best = 0.0
+    steps: list[str] = []
+    for share in shares:
+        rate = int(share * raw)
+        sent, got, achieved = rate_step(stack, rate, int(rate * STEP_SECONDS), folder, block)
+        steps.append(f"{rate}/s asked, {achieved:.0f}/s sent: {got}/{sent}")
+        if got != sent:
+            break
+        best = max(best, achieved)
+        if achieved < KEEP_UP * rate:
+            break
+    return best, steps
 
 
 def fleet_load(stack: Stack, trucks: int, seconds: float, folder: Path) -> tuple[int, int]:
@@ -208,15 +236,7 @@ def run(args: argparse.Namespace) -> BenchReport:
         raw = raw_writer_rate(args.record_messages, folder)
         stack = Stack(folder)
         try:
-            best = 0.0
-            steps: list[str] = []
-            for share in SHARES:
-                rate = int(share * raw)
-                sent, got, achieved = rate_step(stack, rate, int(rate * STEP_SECONDS), folder)
-                steps.append(f"{rate}/s asked, {achieved:.0f}/s sent: {got}/{sent}")
-                if got != sent:
-                    break
-                best = max(best, achieved)
+            best, steps = rate_series(stack, raw, SHARES, folder, block=True)
             report.figures["recorder_zero_loss_rate"] = Figure(
                 float(best),
                 "msg/s",
@@ -225,7 +245,12 @@ def run(args: argparse.Namespace) -> BenchReport:
                 target="ratio >= 0.5",
                 met=best / raw >= 0.5,
             )
-            report.notes.append("rate steps (written/published): " + "; ".join(steps))
+            report.notes.append("publisher BLOCK, rate steps (written/published): " + "; ".join(steps))
+            best_drop, steps = rate_series(stack, raw, DROP_SHARES, folder, block=False)
+            report.figures["recorder_zero_loss_rate_drop_publisher"] = Figure(
+                float(best_drop), "msg/s", baseline="raw mcap writer, same payloads", baseline_value=raw
+            )
+            report.notes.append("publisher DROP, rate steps (written/published): " + "; ".join(steps))
             sent, got = fleet_load(stack, args.record_trucks, 10.0, folder)
             report.figures["fleet_load_loss"] = Figure(
                 float(sent - got),
