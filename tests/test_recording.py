@@ -21,6 +21,7 @@ from services.common.zenoh_config import free_port_block
 from services.recorder.writer import INVALID_FLAG, RecordingWriter, stamp_of
 from tests.conftest import Process, free_port, wait_for
 from tools import cli
+from tools.replay.fast import Groups, read_stream_grouped
 from tools.replay.read import ReadReport, read_files, read_stream
 
 
@@ -74,6 +75,56 @@ def test_a_truncated_stream_is_read_up_to_its_last_complete_chunk() -> None:
     records = list(read_stream(cut, report, "cut", size=len(data) * 2 // 3))
     assert report.truncated == ["cut"] and 100 <= len(records) < 400
     assert [r.data for r in records] == [pose(i) for i in range(len(records))]
+
+
+def test_the_fast_grouped_reader_agrees_with_the_mcap_reader_at_every_cut() -> None:
+    """The replay's own record framing (indexes skipped unread) against the mcap library's stream reader: the
+    same messages per topic from a whole file and from the file cut anywhere, the same truncation report."""
+    buffer = io.BytesIO()
+    writer = RecordingWriter(buffer, chunk_size=1_500)
+    writer.metadata("forkfleet.test", {"k": "v"})
+    for i in range(300):
+        writer.write(f"fleet/forklift-{i % 3}/pose", pose(i), log_time=i)
+        if i % 40 == 39:
+            writer.flush()
+    writer.write("fleet/forklift-0/pose", b"not json", log_time=301)  # flagged invalid: skipped by both
+    writer.finish()
+    data = buffer.getvalue()
+    for cut in [len(data), *range(7, len(data), max(1, len(data) // 60))]:
+        expected, fast = ReadReport(), ReadReport()
+        by_topic: dict[str, list[bytes]] = {}
+        for record in read_stream(io.BytesIO(data[:cut]), expected, "f", size=cut):
+            by_topic.setdefault(record.topic, []).append(record.data)
+        groups: Groups = {}
+        read_stream_grouped(io.BytesIO(data[:cut]), groups, fast, "f", size=cut)
+        assert {t: g.data for t, g in groups.items() if g.data} == by_topic, cut
+        assert (fast.messages, fast.invalid, fast.truncated) == (
+            expected.messages,
+            expected.invalid,
+            expected.truncated,
+        )
+        assert fast.lost_bytes == expected.lost_bytes, cut
+        if cut == len(data):
+            assert fast.messages == 300 and fast.invalid == 1 and not fast.truncated
+            assert fast.metadata["forkfleet.test"] == {"k": "v"}
+
+
+def test_the_fast_grouped_reader_reads_an_unchunked_file() -> None:
+    from mcap.writer import Writer
+
+    buffer = io.BytesIO()
+    writer = Writer(buffer, use_chunking=False)
+    writer.start()
+    channel = writer.register_channel("fleet/forklift-1/pose", "json", 0)
+    for i in range(5):
+        writer.add_message(channel, log_time=10 + i, data=pose(i), publish_time=20 + i)
+    writer.finish()
+    groups: Groups = {}
+    report = ReadReport()
+    read_stream_grouped(io.BytesIO(buffer.getvalue()), groups, report, "f")
+    group = groups["fleet/forklift-1/pose"]
+    assert group.data == [pose(i) for i in range(5)] and group.log_time == [10, 11, 12, 13, 14]
+    assert group.publish_time == [20, 21, 22, 23, 24] and report.messages == 5 and not report.truncated
 
 
 def start_recorder(spawn: Callable[..., Process], router: str, out: Path, *extra: str) -> Process:

@@ -1,17 +1,20 @@
 """A fast path for replay: MCAP messages grouped by topic, read straight out of the decompressed chunks.
 
-The mcap library builds one ``Message`` object per record; a conversion only needs (topic, times, payload), so
-here each chunk is decompressed once and its message records are sliced with ``struct.unpack_from``. Channel and
-schema records inside chunks, and everything outside them, still go through the mcap library. Truncation is
-handled as in ``read``: everything before the cut is kept and the loss reported.
+The mcap library builds one ``Message`` object per record, and its stream reader parses every message index
+(one per channel per chunk) that a conversion never uses. A conversion only needs (topic, times, payload), so
+here the top-level records are framed by opcode and length (indexes skipped unread), each chunk is decompressed
+once and its message records are sliced with ``struct.unpack_from``; channel and metadata records are still
+decoded by the mcap library. Truncation is handled as in ``read``: everything before the cut is kept and the
+loss reported.
 """
 
 from __future__ import annotations
 
 import os
 import struct
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import IO
 
@@ -20,12 +23,15 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata
-from mcap.stream_reader import StreamReader
 
 from services.recorder.writer import INVALID_FLAG
 from tools.replay.read import ReadReport
 
+MAGIC = b"\x89MCAP0\r\n"
 _HEADER = struct.Struct("<BQ")
+_CHUNK = struct.Struct("<QQQII")
+"""A chunk record's body up to its compression name: start, end, uncompressed size, CRC, name length."""
+_SKIPPED = frozenset({Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.STATISTICS, Opcode.SUMMARY_OFFSET})
 _MESSAGE = struct.Struct("<QHIQQ")
 """A message record after its opcode byte: length, channel id, sequence, log time, publish time."""
 
@@ -90,8 +96,6 @@ def _chunk(state: _State, groups: Groups, chunk: Chunk, report: ReadReport) -> N
         body = offset + 9
         offset = body + length
         if opcode == Opcode.CHANNEL:
-            from io import BytesIO
-
             _add_channel(state, groups, Channel.read(ReadDataStream(BytesIO(data[body:offset]))))
     report.messages += count
 
@@ -107,6 +111,70 @@ def _message(state: _State, report: ReadReport, channel_id: int, log_time: int, 
     report.messages += 1
 
 
+def _records(stream: IO[bytes], limit: int) -> Iterator[tuple[int, bytes | None]]:
+    """(opcode, body) of each top-level record up to the footer; indexes and statistics are skipped unread
+    (body ``None``)."""
+    end = None
+    if stream.seekable():
+        start = stream.tell()
+        end = stream.seek(0, os.SEEK_END)
+        stream.seek(start)
+    if stream.read(len(MAGIC)) != MAGIC:
+        raise McapError("not an MCAP file (bad magic)")
+    while True:
+        header = stream.read(_HEADER.size)
+        if len(header) < _HEADER.size:
+            raise EOFError("the file ends inside a record header")
+        opcode, length = _HEADER.unpack(header)
+        if length > limit:
+            raise McapError(f"record of {length} bytes exceeds the limit")
+        if opcode in _SKIPPED and end is not None:
+            if stream.tell() + length > end:
+                raise EOFError("the file ends inside a record")
+            stream.seek(length, os.SEEK_CUR)
+            yield opcode, None
+            continue
+        body = stream.read(length)
+        if len(body) < length:
+            raise EOFError("the file ends inside a record")
+        if opcode == Opcode.FOOTER:
+            return
+        yield opcode, body
+
+
+def _chunk_record(body: bytes) -> Chunk:
+    start, end, size, crc, name_length = _CHUNK.unpack_from(body)
+    offset = _CHUNK.size
+    compression = body[offset : offset + name_length].decode()
+    offset += name_length
+    (data_length,) = struct.unpack_from("<Q", body, offset)
+    offset += 8
+    data = body[offset : offset + data_length]
+    if len(data) < data_length:
+        raise EOFError("a chunk shorter than its length")
+    return Chunk(
+        message_start_time=start,
+        message_end_time=end,
+        uncompressed_size=size,
+        uncompressed_crc=crc,
+        compression=compression,
+        data=data,
+    )
+
+
+def _record(state: _State, groups: Groups, report: ReadReport, opcode: int, body: bytes) -> None:
+    if opcode == Opcode.CHUNK:
+        _chunk(state, groups, _chunk_record(body), report)
+    elif opcode == Opcode.CHANNEL:
+        _add_channel(state, groups, Channel.read(ReadDataStream(BytesIO(body))))
+    elif opcode == Opcode.MESSAGE:
+        channel_id, _, log_time, publish_time = struct.unpack_from("<HIQQ", body)
+        _message(state, report, channel_id, log_time, publish_time, body[22:])
+    elif opcode == Opcode.METADATA:
+        record = Metadata.read(ReadDataStream(BytesIO(body)))
+        report.metadata[record.name] = dict(record.metadata)
+
+
 def read_stream_grouped(
     stream: IO[bytes],
     groups: Groups,
@@ -117,18 +185,11 @@ def read_stream_grouped(
     root: str = "fleet",
 ) -> None:
     state = _State(prefix=f"{root}/{vehicle}/" if vehicle else None)
-    reader = StreamReader(stream, emit_chunks=True, record_size_limit=1 << 30)
     position = 0
     try:
-        for record in reader.records:
-            if isinstance(record, Chunk):
-                _chunk(state, groups, record, report)
-            elif isinstance(record, Channel):
-                _add_channel(state, groups, record)
-            elif isinstance(record, Message):
-                _message(state, report, record.channel_id, record.log_time, record.publish_time, record.data)
-            elif isinstance(record, Metadata):
-                report.metadata[record.name] = dict(record.metadata)
+        for opcode, body in _records(stream, 1 << 30):
+            if body is not None:
+                _record(state, groups, report, opcode, body)
             position = stream.tell() if stream.seekable() else position
         return
     except (McapError, EOFError, ValueError, OSError, KeyError, struct.error, zstandard.ZstdError):
