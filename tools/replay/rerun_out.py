@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass, field
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -34,7 +35,8 @@ class Columns:
 
     log_time: list[int] = field(default_factory=list)
     stamp: list[int] = field(default_factory=list)
-    values: dict[str, list[Any]] = field(default_factory=lambda: defaultdict(list))
+    values: dict[str, Any] = field(default_factory=lambda: defaultdict(list))
+    """Lists while gathered one by one (events, goals), numpy arrays or lists when taken in one pass."""
 
 
 @dataclass
@@ -64,6 +66,22 @@ def parse_all(payloads: list[bytes]) -> list[dict[str, Any] | None]:
     return [decode_json(p) for p in payloads]
 
 
+def _field(rows: list[dict[str, Any] | None], name: str) -> list[Any] | None:
+    """``name`` of every row in one C-level pass, or ``None`` when a row lacks it (the caller goes slowly)."""
+    try:
+        return list(map(itemgetter(name), rows))  # type: ignore[arg-type]
+    except (KeyError, TypeError):
+        return None
+
+
+def _floats(rows: list[dict[str, Any] | None], name: str) -> np.ndarray:
+    """``name`` of every row as float64 (pose fields: required by the schema, so present in valid rows)."""
+    values = _field(rows, name)
+    if values is None:
+        values = [r.get(name, np.nan) if r else np.nan for r in rows]
+    return np.fromiter(values, dtype=np.float64, count=len(rows))
+
+
 def _window(group: TopicGroup, first: int, start: float | None, end: float | None) -> list[int] | None:
     if start is None and end is None:
         return None
@@ -91,7 +109,11 @@ def collect(groups: Groups, root: str = "fleet", start: float | None = None, end
     steering: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name, vehicle, _, log_time, _, rows in parsed:
         if name == "feedback":
-            ok = [(t, r["delta"]) for t, r in zip(log_time, rows, strict=True) if r and "delta" in r]
+            deltas = _field(rows, "delta")
+            if deltas is not None and None not in deltas:
+                steering[vehicle] = (np.asarray(log_time), np.asarray(deltas, dtype=float))
+                continue
+            ok = [(t, r["delta"]) for t, r in zip(log_time, rows, strict=True) if r and r.get("delta") is not None]
             if ok:
                 steering[vehicle] = (np.array([t for t, _ in ok]), np.array([d for _, d in ok], dtype=float))
     for name, vehicle, base, log_time, publish, rows in parsed:
@@ -103,22 +125,26 @@ def collect(groups: Groups, root: str = "fleet", start: float | None = None, end
             times, good, pubs = [log_time[i] for i in keep], [rows[i] for i in keep], [publish[i] for i in keep]
         if not good:
             continue
-        stamps = [r.get("stamp", p) for r, p in zip(good, pubs, strict=True)]  # type: ignore[union-attr]
+        stamps = _field(good, "stamp")
+        if stamps is None or None in stamps:
+            stamps = [r.get("stamp", p) for r, p in zip(good, pubs, strict=True)]  # type: ignore[union-attr]
         if name in ("pose", "truth"):
             col = out.columns[f"{base}/{name}"]
             col.log_time, col.stamp = times, stamps
-            col.values["xy"] = [(r["x"], r["y"]) for r in good]  # type: ignore[index]
-            col.values["theta"] = [r["theta"] for r in good]  # type: ignore[index]
+            col.values["xy"] = np.stack([_floats(good, "x"), _floats(good, "y")], axis=1)
+            col.values["theta"] = _floats(good, "theta")
             if name == "pose" and vehicle in steering:
                 t_fb, delta = steering[vehicle]
                 index = np.clip(np.searchsorted(t_fb, np.asarray(times), side="right") - 1, 0, len(delta) - 1)
-                col.values["delta"] = list(delta[index])
+                col.values["delta"] = delta[index]
         elif name in SCALARS:
             for field_name in SCALARS[name]:
-                values = [r.get(field_name) for r in good]  # type: ignore[union-attr]
+                values = _field(good, field_name)
+                if values is None:
+                    values = [r.get(field_name) for r in good]  # type: ignore[union-attr]
                 sub = out.columns[f"{base}/{name}/{field_name}"]
-                if all(v is not None for v in values):
-                    sub.log_time, sub.stamp, sub.values["scalar"] = list(times), stamps, values
+                if None not in values:
+                    sub.log_time, sub.stamp, sub.values["scalar"] = times, stamps, values
                 else:
                     keep = [i for i, v in enumerate(values) if v is not None]
                     sub.log_time = [times[i] for i in keep]
@@ -204,7 +230,10 @@ def send(collected: Collected, recording: Any) -> int:
         indexes = _indexes(col)
         if "scalar" in col.values:
             rr.send_columns(
-                path, indexes=indexes, columns=rr.Scalars.columns(scalars=col.values["scalar"]), recording=recording
+                path,
+                indexes=indexes,
+                columns=rr.Scalars.columns(scalars=np.asarray(col.values["scalar"], dtype=np.float64)),
+                recording=recording,
             )
         else:
             xy = np.asarray(col.values["xy"], dtype=np.float32)
