@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from schemas import DriveCommand, EStop
-from services.plc.gate import CommandGate, EnableSequencer, EStopState
+from services.plc.gate import CommandCadence, CommandGate, EnableSequencer, EStopState
 from services.plc.registers import (
     DEFAULT_MAP,
     Bit,
@@ -321,3 +321,31 @@ def test_a_reply_of_the_wrong_length_is_a_failed_exchange_not_a_crash() -> None:
     finally:
         link.close()
         listener.close()
+
+
+def test_cadence_holds_a_periodic_exchange_that_would_meet_the_next_command() -> None:
+    cadence = CommandCadence(guard=0.003, max_hold=0.01)
+    assert cadence.hold_until(0.05, 0.002) == 0.05  # no commands yet: the periodic grid
+    for t in (0.0, 0.1, 0.2):
+        cadence.arrived(t)
+    assert cadence.interval == pytest.approx(0.1)
+    # Next command expected at 0.3: a periodic exchange due at 0.299 (2 ms long) would hold the link then.
+    assert cadence.hold_until(0.299, 0.002) == pytest.approx(0.303)
+    assert cadence.hold_until(0.2985, 0.002) == pytest.approx(0.303)
+    # Far from the expected command: on the grid.
+    assert cadence.hold_until(0.25, 0.002) == 0.25
+    assert cadence.hold_until(0.31, 0.002) == 0.31
+    # Never put off by more than max_hold, however the numbers fall.
+    wide = CommandCadence(guard=0.05, max_hold=0.01)
+    for t in (0.0, 0.1):
+        wide.arrived(t)
+    assert wide.hold_until(0.17, 0.002) == pytest.approx(0.18)
+
+
+def test_cadence_follows_a_changing_command_rate() -> None:
+    cadence = CommandCadence(smoothing=0.5)
+    for t in (0.0, 0.1, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45):
+        cadence.arrived(t)
+    assert cadence.interval is not None and 0.05 <= cadence.interval < 0.052
+    # A command stream that stopped: its expected time is long past, nothing is held.
+    assert cadence.hold_until(5.0, 0.002) == 5.0

@@ -283,3 +283,4 @@ def test_against_a_plain_pymodbus_server_standing_in_for_a_third_party_plc(
         assert proc.stop() == 0
         asyncio.run_coroutine_threadsafe(holder["server"].shutdown(), loop).result(5)
         thread.join(5)
+        loop.close()

@@ -133,3 +133,38 @@ class EnableSequencer:
             self._enter("settle", now)
             return False, False
         return True, False
+
+
+@dataclass
+class CommandCadence:
+    """When the next drive command is due, from the intervals of the last ones.
+
+    Localisation at 10 Hz and the plc loop at 20 Hz are phase-locked: after a command cycle the periodic cycle
+    falls due again just as the next command arrives, which then waits for that exchange to finish. A periodic
+    exchange that would still hold the link when the command is expected waits for it instead (at most
+    ``max_hold``; the command's own exchange writes the heartbeat and reads the feedback as well).
+    """
+
+    guard: float = 0.003
+    """s: the command's expected arrival is trusted to within this."""
+    max_hold: float = 0.01
+    """s: the longest a periodic exchange is put off (the PLC watchdog allows hundreds of ms)."""
+    smoothing: float = 0.2
+    last: float | None = None
+    interval: float | None = None
+
+    def arrived(self, now: float) -> None:
+        if self.last is not None:
+            gap = now - self.last
+            self.interval = gap if self.interval is None else self.interval + self.smoothing * (gap - self.interval)
+        self.last = now
+
+    def hold_until(self, deadline: float, exchange_time: float) -> float:
+        """When the periodic exchange due at ``deadline`` should start: ``deadline``, or just after the expected
+        command when that would arrive while the exchange (lasting ``exchange_time``) holds the link."""
+        if self.last is None or self.interval is None:
+            return deadline
+        expected = self.last + self.interval
+        if deadline - self.guard <= expected <= deadline + exchange_time + self.guard:
+            return min(expected + self.guard, deadline + self.max_hold)
+        return deadline

@@ -18,7 +18,7 @@ from schemas import ActuatorFeedback, DriveCommand, EStop, Message, StatusBits, 
 from schemas.keys import CMD, ESTOP, FEEDBACK
 from services.common.runtime import ServiceRuntime
 from services.common.timer import LoopTimer
-from services.plc.gate import CommandGate, EnableSequencer, EStopState
+from services.plc.gate import CommandCadence, CommandGate, EnableSequencer, EStopState
 from services.plc.link import PlcError, PlcLink, PlcLinkConfig, PlcPortError
 from services.plc.registers import Feedback, Setpoints
 
@@ -53,6 +53,9 @@ class ActuationService:
         self.gate = CommandGate(config.vehicle, timeout_ns=round(config.command_timeout * 1e9))
         self.estop = EStopState()
         self.sequencer = EnableSequencer()
+        self.cadence = CommandCadence()
+        self.exchange_time = 0.0
+        """The last exchange's duration, s (how long a periodic exchange holds the link)."""
         self.heartbeat = 0
         self.last_feedback: Feedback | None = None
         self.wake = threading.Event()
@@ -65,6 +68,8 @@ class ActuationService:
         assert isinstance(message, DriveCommand)
         with self._lock:
             reason = self.gate.accept(message, now_ns())
+            if reason is None:
+                self.cadence.arrived(self.clock())
         if reason is not None:
             self.runtime.health.reject(reason, f"{key} seq {message.seq}")
             return
@@ -94,9 +99,16 @@ class ActuationService:
         try:
             while not self.runtime.stop_event.is_set():
                 self.cycle()
-                remaining = timer.deadline - self.clock()
+                with self._lock:
+                    start = self.cadence.hold_until(timer.deadline, self.exchange_time)
+                remaining = start - self.clock()
                 if remaining <= 0 or not self.wake.wait(remaining):
-                    timer.wait()
+                    if start > timer.deadline:
+                        # Held for a command that did not come: the periodic cycle now, the grid from here.
+                        self.runtime.health.count("periodic_held")
+                        timer.start()
+                    else:
+                        timer.wait()
                 else:
                     # A command cycle also wrote the heartbeat: the next periodic one is a period from now, so a
                     # command stream at the loop rate costs one exchange per command, not two.
@@ -136,6 +148,7 @@ class ActuationService:
         if not self._ensure_open():
             return None
         setpoints = self.setpoints()
+        begin = self.clock()
         try:
             feedback = self.link.exchange(setpoints)
         except PlcPortError as error:
@@ -146,6 +159,7 @@ class ActuationService:
             log.debug("%s: %s", self.config.vehicle, error)
             return None
         health.count("exchanges")
+        self.exchange_time = self.clock() - begin
         if self.link.last_limited:
             health.count("setpoints_clamped")
         with self._lock:

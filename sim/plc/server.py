@@ -43,7 +43,8 @@ class PlcServer:
 
     By default it owns its asyncio loop and a thread running the 10 ms cycle; a simulator serving many trucks
     passes a shared ``loop`` and steps the models itself (``run_cycle=False``). ``on_cycle`` runs after every
-    cycle this server runs.
+    cycle this server runs. ``on_receive`` gets the request bytes as they come off the line, before pymodbus
+    decodes them (the moment a setpoint has left its sender, for a latency measurement).
     """
 
     def __init__(
@@ -55,6 +56,7 @@ class PlcServer:
         on_cycle: Callable[[PlcModel], None] | None = None,
         loop: EventLoopThread | None = None,
         run_cycle: bool = True,
+        on_receive: Callable[[bytes], None] | None = None,
     ) -> None:
         if (listen is None) == (pty is None):
             raise ValueError("give exactly one of listen=(host, port) or pty=PATH")
@@ -64,6 +66,7 @@ class PlcServer:
         self.on_cycle = on_cycle
         self.shared_loop = loop
         self.run_cycle = run_cycle
+        self.on_receive = on_receive
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server: Any = None
         self._thread: threading.Thread | None = None
@@ -124,7 +127,13 @@ class PlcServer:
             # the pty side runs 8N1 (the driver under test must open it with parity N as well).
             parity = "N" if self.modem is not None else "E"
             self._server = ModbusSerialServer(
-                device, framer=FramerType.RTU, port=port, baudrate=19200, parity=parity, ignore_missing_devices=True
+                device,
+                framer=FramerType.RTU,
+                port=port,
+                baudrate=19200,
+                parity=parity,
+                ignore_missing_devices=True,
+                trace_packet=self._trace if self.on_receive is not None else None,
             )
             self._ready.set()
             await self._server.serve_forever()
@@ -148,6 +157,11 @@ class PlcServer:
             self._cycle_thread = threading.Thread(target=self._cycle, name="plc-cycle", daemon=True)
             self._cycle_thread.start()
         return self
+
+    def _trace(self, sending: bool, data: bytes) -> bytes:
+        if not sending and self.on_receive is not None:
+            self.on_receive(data)
+        return data
 
     def _cycle(self) -> None:
         timer = LoopTimer(self.model.config.cycle)

@@ -2,9 +2,12 @@
 the plc service (two Zenoh hops plus the controller), against two raw Zenoh hops in the same run.
 
 The bench stands in for localisation (it publishes ``Pose2D`` where the service would) and for the PLC (a PLC
-emulator in this process timestamps each Modbus write); the real ``controller`` and ``plc`` processes run on a
-real router. Each pose is placed so that its speed setpoint (mm/s) is unique, which ties every write to its pose.
-The baseline: the same payload sizes bench → a relay process → bench, through the same router.
+emulator in this process); the real ``controller`` and ``plc`` processes run on a real router. A setpoint has
+left the plc service when its Modbus frame arrives at the emulator's socket: that is the time taken (before the
+emulator's own pymodbus decodes it). Each pose is placed so that its speed setpoint (mm/s) is unique, which
+ties every write to its pose. The baseline: the same payload sizes bench → a relay process → bench, through
+the same router; ``bench latency`` takes one baseline sample between every two poses, so both see the same
+machine (a shared 2-core one) and the same bench process (emulator running).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -105,33 +109,37 @@ class Bench:
         self.log.close()
 
 
-def raw_hops(bench: Bench, samples: int) -> list[float]:
-    pose = Pose2D(stamp=now_ns(), x=-1.0, y=0.0, theta=0.0, quality=90, reflectors=6, source="nav200").to_json()
-    cmd = DriveCommand(
-        stamp=now_ns(), vehicle="bench-1", seq=1, v=0.5, delta=0.0, mode="global", pose_stamp=1
-    ).to_json()
-    relay = bench.spawn(raw=[sys.executable, "-c", RELAY, json.dumps([bench.endpoint]), cmd.decode()])
-    got = threading.Event()
-    latencies: list[float] = []
-    sent = [0.0]
+class RawHops:
+    """The baseline: bench → relay process → bench, the payload sizes of a pose and a drive command."""
 
-    def on_reply(sample: Any) -> None:
-        latencies.append(time.perf_counter() - sent[0])
-        got.set()
+    def __init__(self, bench: Bench) -> None:
+        pose = Pose2D(stamp=now_ns(), x=-1.0, y=0.0, theta=0.0, quality=90, reflectors=6, source="nav200")
+        cmd = DriveCommand(stamp=now_ns(), vehicle="bench-1", seq=1, v=0.5, delta=0.0, mode="global", pose_stamp=1)
+        self.pose = pose.to_json()
+        self.relay = bench.spawn(
+            raw=[sys.executable, "-c", RELAY, json.dumps([bench.endpoint]), cmd.to_json().decode()]
+        )
+        self.got = threading.Event()
+        self.received = 0.0
+        self.subscriber = bench.session.declare_subscriber("bench/b", self._on_reply)
+        self.publisher = bench.session.declare_publisher("bench/a")
+        time.sleep(1.5)
 
-    sub = bench.session.declare_subscriber("bench/b", on_reply)
-    pub = bench.session.declare_publisher("bench/a")
-    time.sleep(1.5)
-    for _ in range(samples + 20):
-        got.clear()
-        sent[0] = time.perf_counter()
-        pub.put(pose)
-        got.wait(1.0)
-        time.sleep(0.02)
-    sub.undeclare()
-    pub.undeclare()
-    os.killpg(relay.pid, signal.SIGTERM)
-    return latencies[20:]
+    def _on_reply(self, sample: Any) -> None:
+        self.received = time.perf_counter()
+        self.got.set()
+
+    def ping(self) -> float | None:
+        """One round trip through the relay (s), or ``None`` without a reply within 1 s."""
+        self.got.clear()
+        sent = time.perf_counter()
+        self.publisher.put(self.pose)
+        return self.received - sent if self.got.wait(1.0) else None
+
+    def close(self) -> None:
+        self.subscriber.undeclare()
+        self.publisher.undeclare()
+        os.killpg(self.relay.pid, signal.SIGTERM)
 
 
 class Trucks:
@@ -142,13 +150,21 @@ class Trucks:
         self.names = [f"bench-{i + 1}" for i in range(count)]
         self.loop = EventLoopThread()
         self.writes: dict[str, dict[int, float]] = {n: {} for n in self.names}
+        """Per truck, speed code → when the frame carrying it arrived at the emulator's socket."""
+        self.arrivals: dict[str, float] = dict.fromkeys(self.names, 0.0)
         self.models: dict[str, PlcModel] = {}
         self.servers = []
         urls = {}
         for name in self.names:
             model = PlcModel()
             self._hook(name, model)
-            server = PlcServer(model, listen=("127.0.0.1", free_port()), loop=self.loop, run_cycle=False)
+            server = PlcServer(
+                model,
+                listen=("127.0.0.1", free_port()),
+                loop=self.loop,
+                run_cycle=False,
+                on_receive=self._tap(name),
+            )
             server.start()
             self.servers.append(server)
             urls[name] = server.url
@@ -183,18 +199,28 @@ class Trucks:
                 model.step()
             timer.wait()
 
+    def _tap(self, name: str) -> Callable[[bytes], None]:
+        arrivals = self.arrivals
+
+        def on_receive(data: bytes) -> None:
+            arrivals[name] = time.time()
+
+        return on_receive
+
     def _hook(self, name: str, model: PlcModel) -> None:
         writes = self.writes[name]
+        arrivals = self.arrivals
         original = model.write_holding
         speed_address = DEFAULT_MAP["speed_setpoint"].address
 
         def write_holding(address: int, values: list[int]) -> None:
-            now = time.time()
+            # The plc sends the next request only after this one's reply: the last bytes that arrived are this
+            # write's frame.
             offset = speed_address - address
             if 0 <= offset < len(values):
                 code = values[offset]
                 if code not in writes:
-                    writes[code] = now
+                    writes[code] = arrivals[name]
             original(address, values)
 
         model.write_holding = write_holding  # type: ignore[method-assign]
@@ -236,6 +262,33 @@ class Trucks:
                     latencies.append(t_write - t_sent)
         return latencies, total, missing
 
+    def interleaved(self, hops: RawHops, samples: int, period: float = 0.1) -> tuple[list[float], list[float], int]:
+        """One truck's pose, then a baseline round trip, every ``period`` (localisation's default 10 Hz; the plc
+        loops at its default 20 Hz): (latencies, baseline, poses unanswered)."""
+        name = self.names[0]
+        writes, publisher = self.writes[name], self.publishers[name]
+        latencies, baseline, missing = [], [], 0
+        for k in range(samples):
+            code = 100 + k % CODES
+            writes.pop(code, None)
+            pose = Pose2D(
+                stamp=now_ns(), x=-2.0 * code / 1000.0, y=0.0, theta=0.0, quality=90, reflectors=6, source="nav200"
+            )
+            payload = pose.to_json()  # encoded before the clock starts, as the baseline's payload is
+            sent = time.time()
+            publisher.put(payload)
+            time.sleep(period / 2)
+            written = writes.get(code)
+            if written is None or written < sent:
+                missing += 1
+            else:
+                latencies.append(written - sent)
+            hop = hops.ping()
+            if hop is not None:
+                baseline.append(hop)
+            time.sleep(period / 2)
+        return latencies, baseline, missing
+
     def close(self) -> None:
         for pub in self.publishers.values():
             pub.undeclare()
@@ -248,15 +301,18 @@ class Trucks:
 
 def run_latency(args: argparse.Namespace) -> BenchReport:
     report = BenchReport("latency")
+    warmup = 20
     with tempfile.TemporaryDirectory() as tmp:
         bench = Bench(Path(tmp))
         try:
-            baseline = raw_hops(bench, args.latency_samples)
             trucks = Trucks(bench, 1, Path(tmp))
-            latencies, total, missing = trucks.drive(args.latency_samples / 20.0, rate=20.0)
+            hops = RawHops(bench)
+            latencies, baseline, missing = trucks.interleaved(hops, args.latency_samples + warmup)
+            hops.close()
             trucks.close()
         finally:
             bench.close()
+    latencies, baseline = latencies[warmup:], baseline[warmup:]
     for q in (50, 99):
         value, base = percentile(latencies, q) * 1e3, percentile(baseline, q) * 1e3
         limit = 1.5 if q == 50 else 2.0
@@ -269,8 +325,8 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
             met=value / base <= limit,
         )
     report.notes.append(
-        f"{len(latencies)} poses timed, {missing} of {total} without a matching write; median "
-        f"raw hop pair {statistics.median(baseline) * 1e3:.2f} ms"
+        f"{len(latencies)} poses timed, {missing} without a matching write; {len(baseline)} baseline round trips "
+        f"interleaved with them, median {statistics.median(baseline) * 1e3:.2f} ms"
     )
     return report
 
