@@ -1,5 +1,6 @@
 """The actuation service: obeys fresh, in-sequence drive commands for its own vehicle, writes setpoints and the
-heartbeat to the PLC every cycle (and at once on a new command), and publishes ``ActuatorFeedback``.
+heartbeat to the PLC every cycle (and at once on a new command), and publishes ``ActuatorFeedback``. A periodic
+exchange that would hold the link when the next command is expected waits for it (``CommandCadence``).
 
 Anything it cannot trust becomes zero speed: a stale, out-of-sequence or foreign command, an engaged e-stop, a
 lost link. The PLC's own watchdog stops the truck when this service stops writing.
