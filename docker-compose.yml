@@ -19,7 +19,9 @@ services:
   zenohd:
     image: eclipse/zenoh:1.10.2
     restart: unless-stopped
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    # 16 data batches per link before a DROP message is dropped (forkfleet's sessions use the same; see
+    # services/common/zenoh_config.py): the recorder keeps every message through short stalls of a busy host.
+    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting", "--cfg", "transport/link/tx/queue/size/data:16"]
     ports:
       - "7447:7447"
 

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 import yaml
 
-from services.common.zenoh_config import free_port_block
+from services.common.zenoh_config import DATA_QUEUE_BATCHES, apply_queue_defaults, free_port_block
 from tests.conftest import REPO, Process, wait_for
 from tools import cli
 
@@ -36,6 +36,22 @@ def default_services(data: dict[str, Any]) -> dict[str, Any]:
         for name, svc in data["services"].items()
         if name != "zenohd" and (not svc.get("profiles") or profiles & set(svc["profiles"]))
     }
+
+
+def test_the_compose_router_runs_with_forkfleet_transport_settings() -> None:
+    """zenohd's ``--cfg KEY:VALUE`` settings are valid for the Zenoh we ship and are the ones our sessions use."""
+    import zenoh
+
+    command = compose()["services"]["zenohd"]["command"]
+    pairs = [command[i + 1] for i, part in enumerate(command) if part == "--cfg"]
+    settings = dict(pair.split(":", 1) for pair in pairs)
+    assert settings == {"transport/link/tx/queue/size/data": str(DATA_QUEUE_BATCHES)}
+    config = zenoh.Config()
+    for key, value in settings.items():
+        config.insert_json5(key, value)  # raises on a key or value this Zenoh does not know
+    ours = zenoh.Config()
+    apply_queue_defaults(ours)
+    assert json.loads(ours.get_json("transport/link/tx/queue/size/data")) == DATA_QUEUE_BATCHES
 
 
 def test_the_compose_file_is_complete() -> None:

@@ -15,7 +15,7 @@ import signal
 import threading
 from types import FrameType
 
-from services.common.zenoh_config import DEFAULT_ENDPOINT
+from services.common.zenoh_config import DEFAULT_ENDPOINT, apply_queue_defaults
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +42,11 @@ def run(args: argparse.Namespace) -> int:
     import zenoh
 
     zenoh.init_log_from_env_or("error")
-    config = zenoh.Config.from_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
+    if args.zenoh_config:
+        config = zenoh.Config.from_file(args.zenoh_config)
+    else:
+        config = zenoh.Config()
+        apply_queue_defaults(config)
     config.insert_json5("mode", '"router"')
     config.insert_json5("listen/endpoints", json.dumps(args.listen or [DEFAULT_ENDPOINT]))
     if args.connect:

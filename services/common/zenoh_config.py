@@ -41,6 +41,8 @@ class ZenohSettings:
         import zenoh
 
         config = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        if not self.config_file:
+            apply_queue_defaults(config)
         config.insert_json5("mode", json.dumps(self.mode))
         endpoints = self.endpoints()
         if endpoints:
@@ -52,6 +54,18 @@ class ZenohSettings:
         for key, value in self.overrides:
             config.insert_json5(key, value)
         return config
+
+
+DATA_QUEUE_BATCHES = 16
+"""Batches (of up to 64 KB) each link queues at data priority before a ``DROP`` message is dropped: Zenoh's
+default absorbs a few ms of a stalled receiver, too little on a loaded 2-core machine, where the recorder lost
+bursts at a fifth of the rate it can write (none at 0.57× the raw writer with this; ``forkfleet bench record``).
+Only ever filled while a receiver lags; the most Zenoh allows."""
+
+
+def apply_queue_defaults(config: Any) -> None:
+    """forkfleet's transport defaults, on a session's or the router's ``zenoh.Config`` (a config file wins)."""
+    config.insert_json5("transport/link/tx/queue/size/data", str(DATA_QUEUE_BATCHES))
 
 
 def _override(text: str) -> tuple[str, str]:

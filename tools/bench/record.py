@@ -5,8 +5,10 @@
   The figure is the highest rate it sustains with zero loss (every message in the file): the bench's publisher
   uses congestion control ``BLOCK``, so a recorder that falls behind slows the publisher instead of having
   messages dropped in the network, and the rate achieved is the rate the recorder takes end to end. (On 2 cores
-  the Python publisher takes a core of its own: with ``DROP``, the fleet's default, short stalls of the shared
-  CPU drop messages in Zenoh's queues before the recorder sees them; that rate is reported beside it.)
+  the Python publisher takes a core of its own: with ``DROP``, the fleet's default, a short stall of the shared
+  CPU overflows a Zenoh link queue and messages are dropped before the recorder sees them — with Zenoh's default
+  queues at a fifth of the raw rate, so forkfleet's sessions and router queue 16 batches; that rate is reported
+  beside it.)
 - Fleet load: 50 trucks × every topic at its rate (pose, cmd, state, truth 10 Hz; feedback 20 Hz; health 1 Hz
   × 3 services) for 10 s; zero loss expected.
 """
@@ -32,7 +34,7 @@ from tools.replay.read import ReadReport, read_files
 
 SHARES = (0.25, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 """Publish rates tried, as shares of the raw writer's rate measured in the same run."""
-DROP_SHARES = (0.1, 0.2, 0.3, 0.4, 0.5)
+DROP_SHARES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
 KEEP_UP = 0.95
 """A step is sustained when the publisher achieved this share of the rate asked (and nothing was lost)."""
 STEP_SECONDS = 2.0
