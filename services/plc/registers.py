@@ -9,12 +9,15 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
 Table = Literal["holding", "input"]
 RegisterType = Literal["u16", "i16", "i32"]
 WIDTH = {"u16": 1, "i16": 1, "i32": 2}
+RANGE = {"u16": (0, 65535), "i16": (-32768, 32767), "i32": (-(2**31), 2**31 - 1)}
+"""Raw counts each type holds."""
 REQUIRED_FIELDS: dict[str, Table] = {
     "control": "holding",
     "speed_setpoint": "holding",
@@ -103,9 +106,27 @@ class RegisterMap:
             if self.get(b.word) is None or not 0 <= b.bit <= 15:
                 raise RegisterMapError(f"bit {b.name}: no word {b.word!r} or bit {b.bit} outside 0–15")
 
-    # -- lookups -----------------------------------------------------------------------------------------------
+    # -- lookups (indexed once: encode and decode run on every exchange) ------------------------------------------
+    @cached_property
+    def _by_name(self) -> dict[str, Register]:
+        return {r.name: r for r in self.registers}
+
+    @cached_property
+    def _spans(self) -> dict[str, tuple[int, int]]:
+        spans = {}
+        for table in ("holding", "input"):
+            regs = [r for r in self.registers if r.table == table]
+            if regs:
+                first = min(r.address for r in regs)
+                spans[table] = (first, max(r.address + WIDTH[r.type] for r in regs) - first)
+        return spans
+
+    @cached_property
+    def _bit_index(self) -> dict[tuple[str, str], int]:
+        return {(b.word, b.name): b.bit for b in self.bits}
+
     def get(self, name: str) -> Register | None:
-        return next((r for r in self.registers if r.name == name), None)
+        return self._by_name.get(name)
 
     def __getitem__(self, name: str) -> Register:
         reg = self.get(name)
@@ -115,16 +136,16 @@ class RegisterMap:
 
     def span(self, table: Table) -> tuple[int, int]:
         """(first address, count) covering every register of a table: one block read or write."""
-        regs = [r for r in self.registers if r.table == table]
-        first = min(r.address for r in regs)
-        last = max(r.address + WIDTH[r.type] for r in regs)
-        return first, last - first
+        try:
+            return self._spans[table]
+        except KeyError:
+            raise ValueError(f"the map has no {table} registers") from None
 
     def bit(self, word: str, name: str) -> int:
-        for b in self.bits:
-            if b.word == word and b.name == name:
-                return b.bit
-        raise KeyError(f"{word}.{name}")
+        try:
+            return self._bit_index[(word, name)]
+        except KeyError:
+            raise KeyError(f"{word}.{name}") from None
 
     # -- encoding ----------------------------------------------------------------------------------------------
     def to_counts(self, name: str, value: float) -> tuple[int, bool]:
@@ -139,7 +160,7 @@ class RegisterMap:
         if reg.limit is not None and abs(value) > reg.limit:
             value, limited = math.copysign(reg.limit, value), True
         counts = round(value * reg.scale)
-        low, high = {"u16": (0, 65535), "i16": (-32768, 32767), "i32": (-(2**31), 2**31 - 1)}[reg.type]
+        low, high = RANGE[reg.type]
         if not low <= counts <= high:
             counts, limited = max(low, min(high, counts)), True
         return counts & (0xFFFF if reg.type != "i32" else 0xFFFFFFFF), limited
