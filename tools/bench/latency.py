@@ -96,6 +96,24 @@ class Bench:
             time.sleep(0.2)
         raise RuntimeError(f"services not up: {sorted(expected - alive)}")
 
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU time so far by role: this process (emulated PLCs, publisher), router, controllers, plcs."""
+        ticks = os.sysconf("SC_CLK_TCK")
+        out = {"bench": 0.0, "router": 0.0, "controller": 0.0, "plc": 0.0}
+        for role, pid in [("bench", os.getpid())] + [(self._role(p), p.pid) for p in self.procs]:
+            try:
+                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except (FileNotFoundError, IndexError):
+                continue
+            if role in out:
+                out[role] += (int(fields[11]) + int(fields[12])) / ticks
+        return out
+
+    @staticmethod
+    def _role(proc: subprocess.Popen[bytes]) -> str:
+        args = [str(a) for a in proc.args] if isinstance(proc.args, list) else []
+        return args[3] if len(args) > 3 and args[1:3] == ["-m", "tools.cli"] else "other"
+
     def close(self) -> None:
         self.session.close()
         for proc in reversed(self.procs):
@@ -340,7 +358,9 @@ def run_fleet(args: argparse.Namespace) -> BenchReport:
             bench = Bench(Path(tmp))
             try:
                 trucks = Trucks(bench, size, Path(tmp), args.per_process, args.plc_rate)
+                before, begin = bench.cpu_seconds(), time.monotonic()
                 latencies, total, missing = trucks.drive(args.fleet_seconds)
+                share = {k: (v - before[k]) / (time.monotonic() - begin) for k, v in bench.cpu_seconds().items()}
                 trucks.close()
             except RuntimeError as error:
                 rows.append(f"{size}: {error}")
@@ -348,7 +368,10 @@ def run_fleet(args: argparse.Namespace) -> BenchReport:
             finally:
                 bench.close()
         p99 = percentile(latencies, 99) * 1e3 if latencies else float("inf")
-        rows.append(f"{size} trucks: p99 {p99:.1f} ms, {missing}/{total} poses without a setpoint")
+        cpu = ", ".join(f"{name} {100 * value:.0f} %" for name, value in share.items())
+        rows.append(
+            f"{size} trucks: p99 {p99:.1f} ms, {missing}/{total} poses without a setpoint; CPU (of one core) {cpu}"
+        )
         if p99 > 20.0 or missing:
             break
         best = size
