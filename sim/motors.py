@@ -11,7 +11,7 @@ Each PLC cycle:
 
 Default limits are those of an electric counterbalance or reach truck in automatic mode: 0.5 m/s² acceleration
 and 1.0 m/s² service braking (so 0.5 m from 1 m/s), a steering motor of 1.2 rad/s (≈ 70°/s) and 6 rad/s²,
-an 85° steering stop (1.48 rad), a 5 mm/s drive deadband. Works on floats and numpy arrays.
+an 85° steering stop (1.48 rad), a 5 mm/s drive deadband. Works on floats (``math``) and numpy arrays.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.controller.backend import Real
+from services.controller.backend import Real, backend
 
 
 @dataclass(frozen=True)
@@ -63,34 +63,36 @@ class MotorState:
 def motors_step(state: MotorState, v_setpoint: Real, delta_setpoint: Real, limits: MotorLimits) -> MotorState:
     """One PLC cycle of both motor loops."""
     dt = limits.cycle
-    target = np.where(np.abs(v_setpoint) < limits.drive_deadband, 0.0, v_setpoint)
-    target = np.clip(target, -limits.drive_speed_max, limits.drive_speed_max)
-    error = target - np.asarray(state.v)
+    xp = backend(state.v, state.v_integral, state.delta, state.delta_rate, v_setpoint, delta_setpoint)
+    target = xp.where(xp.abs(v_setpoint) < limits.drive_deadband, 0.0, v_setpoint)
+    target = xp.clip(target, -limits.drive_speed_max, limits.drive_speed_max)
+    error = target - state.v
     demand = limits.drive_kp * error + limits.drive_ki * state.v_integral
-    speeding_up = np.multiply(demand, state.v) >= 0.0
-    accel_cap = np.where(speeding_up, limits.drive_accel, limits.drive_decel)
-    accel = np.clip(demand, -accel_cap, accel_cap)
-    saturated = np.abs(demand) > accel_cap
-    v_integral = np.where(
-        saturated | (target == 0.0),
-        np.where(target == 0.0, 0.0, state.v_integral),
+    speeding_up = demand * state.v >= 0.0
+    accel_cap = xp.where(speeding_up, limits.drive_accel, limits.drive_decel)
+    accel = xp.clip(demand, -accel_cap, accel_cap)
+    saturated = xp.abs(demand) > accel_cap
+    stop_asked = target == 0.0
+    v_integral = xp.where(
+        saturated | stop_asked,
+        xp.where(stop_asked, 0.0, state.v_integral),
         state.v_integral + error * dt,
     )
-    v = np.clip(state.v + accel * dt, -limits.drive_speed_max, limits.drive_speed_max)
+    v = xp.clip(state.v + accel * dt, -limits.drive_speed_max, limits.drive_speed_max)
     # At a stop request the brake holds the truck instead of letting the loop oscillate around zero.
-    v = np.where((target == 0.0) & (np.abs(state.v) <= limits.drive_decel * dt), 0.0, v)
+    v = xp.where(stop_asked & (xp.abs(state.v) <= limits.drive_decel * dt), 0.0, v)
 
-    error_delta = np.clip(delta_setpoint, -limits.steer_max, limits.steer_max) - np.asarray(state.delta)
+    error_delta = xp.clip(delta_setpoint, -limits.steer_max, limits.steer_max) - state.delta
     # Proportional demand, capped by the rate limit and by the speed from which the motor can still stop
     # at its acceleration limit before the target (no overshoot into the end stop).
     a_dt = limits.steer_accel * dt
-    reachable = 0.5 * (np.sqrt(a_dt * a_dt + 8.0 * limits.steer_accel * np.abs(error_delta)) - a_dt)
-    rate_demand = np.sign(error_delta) * np.minimum(
-        np.minimum(limits.steer_kp * np.abs(error_delta), limits.steer_rate), reachable
+    reachable = 0.5 * (xp.sqrt(a_dt * a_dt + 8.0 * limits.steer_accel * xp.abs(error_delta)) - a_dt)
+    rate_demand = xp.sign(error_delta) * xp.minimum(
+        xp.minimum(limits.steer_kp * xp.abs(error_delta), limits.steer_rate), reachable
     )
     max_change = limits.steer_accel * dt
-    rate = np.clip(rate_demand, state.delta_rate - max_change, state.delta_rate + max_change)
-    delta = np.clip(state.delta + rate * dt, -limits.steer_max, limits.steer_max)
+    rate = xp.clip(rate_demand, state.delta_rate - max_change, state.delta_rate + max_change)
+    delta = xp.clip(state.delta + rate * dt, -limits.steer_max, limits.steer_max)
     at_stop = ((delta >= limits.steer_max) & (rate > 0)) | ((delta <= -limits.steer_max) & (rate < 0))
-    rate = np.where(at_stop, 0.0, rate)
+    rate = xp.where(at_stop, 0.0, rate)
     return MotorState(v=v, v_integral=v_integral, delta=delta, delta_rate=rate)

@@ -91,15 +91,23 @@ def test_steering_motor_respects_rate_acceleration_and_stop() -> None:
     assert max(angles) <= limits.steer_max
 
 
-def test_motors_work_on_arrays_like_on_floats() -> None:
+def test_motors_on_floats_equal_the_motors_on_arrays() -> None:
+    """A PLC emulator steps one truck's motors on floats (``math``), the batch simulator on arrays (numpy)."""
     limits = MotorLimits()
-    one = MotorState()
-    many = MotorState(*(np.zeros(3) for _ in range(4)))
-    for k in range(50):
-        sp = 0.5 * math.sin(k / 10)
-        one = motors_step(one, sp, -sp, limits)
-        many = motors_step(many, np.full(3, sp), np.full(3, -sp), limits)
-    assert np.all(many.v == float(one.v)) and np.all(many.delta == float(one.delta))
+    rng = np.random.default_rng(3)
+    n = 6
+    floats = [MotorState() for _ in range(n)]
+    many = MotorState(*(np.zeros(n) for _ in range(4)))
+    for k in range(400):  # through the deadband, the acceleration caps, the brake and the steering stop
+        speed = rng.uniform(-1.6, 1.6, n) * (k % 50 < 35) + rng.uniform(-0.004, 0.004, n)
+        steer = rng.uniform(-1.7, 1.7, n) * (k % 80 < 60)
+        many = motors_step(many, speed, steer, limits)
+        for i in range(n):
+            floats[i] = motors_step(floats[i], float(speed[i]), float(steer[i]), limits)
+            assert type(floats[i].v) is float and type(floats[i].delta) is float
+    for i, one in enumerate(floats):
+        for name in ("v", "v_integral", "delta", "delta_rate"):
+            assert getattr(one, name) == pytest.approx(getattr(many, name)[i], rel=1e-9, abs=1e-12), name
 
 
 def test_bad_limits_are_refused() -> None:

@@ -1,5 +1,6 @@
-"""The two backends of the one control law: ``math`` on Python floats (one truck, the controller service) and
-numpy element-wise on arrays (a batch of trucks, the simulator and Monte Carlo).
+"""The two backends of the one control law (and of the motor model): ``math`` on Python floats (one truck: the
+controller service, a PLC emulator) and numpy element-wise on arrays (a batch of trucks, the simulator and Monte
+Carlo).
 
 The law is written once against the few operations below plus Python's operators (``+ - * / % < &``, which
 mean the same on floats and arrays); :func:`backend` picks by the inputs' type. On floats, ``math`` is ~10×
@@ -35,6 +36,9 @@ class Ops(Protocol):
         """sin(x) / x, 1 at 0 (unnormalised, unlike ``np.sinc``)."""
 
     def logical_not(self, value: Any) -> Flag: ...
+    def sqrt(self, value: Any) -> Real: ...
+    def sign(self, value: Any) -> Real: ...
+    def minimum(self, a: Any, b: Any) -> Real: ...
 
 
 class ScalarOps:
@@ -61,6 +65,13 @@ class ScalarOps:
     @staticmethod
     def logical_not(value: Any) -> Any:
         return not value
+
+    sqrt = staticmethod(math.sqrt)
+    minimum = staticmethod(min)
+
+    @staticmethod
+    def sign(value: Any) -> Any:
+        return 1.0 if value > 0.0 else -1.0 if value < 0.0 else 0.0
 
 
 class ArrayOps:
@@ -101,6 +112,18 @@ class ArrayOps:
     @staticmethod
     def logical_not(value: Any) -> Any:
         return np.logical_not(value)
+
+    @staticmethod
+    def sqrt(value: Any) -> Any:
+        return np.sqrt(value)
+
+    @staticmethod
+    def sign(value: Any) -> Any:
+        return np.sign(value)
+
+    @staticmethod
+    def minimum(a: Any, b: Any) -> Any:
+        return np.minimum(a, b)
 
 
 SCALAR: Ops = ScalarOps()
