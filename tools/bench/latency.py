@@ -1,8 +1,9 @@
 """``forkfleet bench latency`` and ``forkfleet bench fleet``: a pose leaving localisation to the setpoint leaving
 the plc service (two Zenoh hops plus the controller), against two raw Zenoh hops in the same run.
 
-The bench stands in for localisation (it publishes ``Pose2D`` where the service would) and for the PLC (a PLC
-emulator in this process); the real ``controller`` and ``plc`` processes run on a real router. A setpoint has
+The bench stands in for localisation (it publishes ``Pose2D`` where the service would) and for the PLCs (PLC
+emulators in a child process, ``tools.bench.emulators``); the real ``controller`` and ``plc`` processes run on
+a real router. A setpoint has
 left the plc service when its Modbus frame arrives at the emulator's socket: that is the time taken (before the
 emulator's own pymodbus decodes it). Each pose is placed so that its speed setpoint (mm/s) is unique, which
 ties every write to its pose. The baseline: the same payload sizes bench → a relay process → bench, through
@@ -22,15 +23,12 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from schemas import DriveCommand, Goal, Pose2D, now_ns
 from services.common.zenoh_config import client_config, free_port
-from services.plc.registers import DEFAULT_MAP
-from sim.plc.model import PlcModel
-from sim.plc.server import EventLoopThread, PlcServer
+from tools.bench.emulators import EmulatedPlcs, first_after
 from tools.bench.report import BenchReport, Figure
 
 RELAY = (
@@ -96,11 +94,12 @@ class Bench:
             time.sleep(0.2)
         raise RuntimeError(f"services not up: {sorted(expected - alive)}")
 
-    def cpu_seconds(self) -> dict[str, float]:
-        """CPU time so far by role: this process (emulated PLCs, publisher), router, controllers, plcs."""
+    def cpu_seconds(self, extra: dict[str, int] | None = None) -> dict[str, float]:
+        """CPU time so far by role: this process (the publisher), router, controllers, plcs, and ``extra``."""
         ticks = os.sysconf("SC_CLK_TCK")
-        out = {"bench": 0.0, "router": 0.0, "controller": 0.0, "plc": 0.0}
-        for role, pid in [("bench", os.getpid())] + [(self._role(p), p.pid) for p in self.procs]:
+        roles = [("bench", os.getpid()), *[(self._role(p), p.pid) for p in self.procs], *(extra or {}).items()]
+        out = dict.fromkeys(["bench", "router", "controller", "plc", *(extra or {})], 0.0)
+        for role, pid in roles:
             try:
                 fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
             except (FileNotFoundError, IndexError):
@@ -161,35 +160,13 @@ class RawHops:
 
 
 class Trucks:
-    """N trucks: a controller and a plc process each, PLC emulators here, poses published from here."""
+    """N trucks: controller and plc processes, PLC emulators in a child process, poses published from here."""
 
     def __init__(self, bench: Bench, count: int, folder: Path, per_process: int = 1, plc_rate: float = 20.0) -> None:
         self.bench = bench
         self.names = [f"bench-{i + 1}" for i in range(count)]
-        self.loop = EventLoopThread()
-        self.writes: dict[str, dict[int, float]] = {n: {} for n in self.names}
-        """Per truck, speed code → when the frame carrying it arrived at the emulator's socket."""
-        self.arrivals: dict[str, float] = dict.fromkeys(self.names, 0.0)
-        self.models: dict[str, PlcModel] = {}
-        self.servers = []
-        urls = {}
-        for name in self.names:
-            model = PlcModel()
-            self._hook(name, model)
-            server = PlcServer(
-                model,
-                listen=("127.0.0.1", free_port()),
-                loop=self.loop,
-                run_cycle=False,
-                on_receive=self._tap(name),
-            )
-            server.start()
-            self.servers.append(server)
-            urls[name] = server.url
-        # One thread steps every PLC model on the 10 ms cycle (as the simulator does), not a thread each.
-        self._stop_cycle = threading.Event()
-        self._cycle_thread = threading.Thread(target=self._cycle, name="bench-plc-cycle", daemon=True)
-        self._cycle_thread.start()
+        self.emulators = EmulatedPlcs(self.names)
+        urls = self.emulators.urls
         common = ["--connect", bench.endpoint, "--log-level", "WARNING"]
         for first in range(0, count, per_process):
             group = self.names[first : first + per_process]
@@ -202,51 +179,14 @@ class Trucks:
             goal = Goal(stamp=now_ns(), goal_id="bench", vehicle=name, x=0.0, y=0.0, theta=0.0)
             list(bench.session.get(f"fleet/{name}/goal", payload=goal.to_json(), timeout=5.0))
         deadline = time.monotonic() + 20
-        while not all(m.enabled for m in self.models.values()):
+        while not self.emulators.all_enabled():
             if time.monotonic() > deadline:
                 raise RuntimeError("the PLC emulators were not enabled")
             time.sleep(0.1)
 
-    def _cycle(self) -> None:
-        from services.common.timer import LoopTimer
-
-        timer = LoopTimer(next(iter(self.models.values())).config.cycle)
-        timer.start()
-        while not self._stop_cycle.is_set():
-            for model in self.models.values():
-                model.step()
-            timer.wait()
-
-    def _tap(self, name: str) -> Callable[[bytes], None]:
-        arrivals = self.arrivals
-
-        def on_receive(data: bytes) -> None:
-            arrivals[name] = time.time()
-
-        return on_receive
-
-    def _hook(self, name: str, model: PlcModel) -> None:
-        writes = self.writes[name]
-        arrivals = self.arrivals
-        original = model.write_holding
-        speed_address = DEFAULT_MAP["speed_setpoint"].address
-
-        def write_holding(address: int, values: list[int]) -> None:
-            # The plc sends the next request only after this one's reply: the last bytes that arrived are this
-            # write's frame.
-            offset = speed_address - address
-            if 0 <= offset < len(values):
-                code = values[offset]
-                if code not in writes:
-                    writes[code] = arrivals[name]
-            original(address, values)
-
-        model.write_holding = write_holding  # type: ignore[method-assign]
-        self.models[name] = model
-
     def drive(self, seconds: float, rate: float = 10.0) -> tuple[list[float], int, int]:
         """Publish poses at ``rate`` per truck; returns latencies (s), poses sent and poses without a write."""
-        sent: dict[str, dict[int, float]] = {n: {} for n in self.names}
+        sent: list[tuple[str, int, float]] = []
         period = 1.0 / rate
         begin = time.monotonic()
         k = 0
@@ -254,50 +194,42 @@ class Trucks:
         slot = period / len(self.names)
         while time.monotonic() - begin < seconds:
             code = 100 + k % CODES
-            rho = 2.0 * code / 1000.0
             for i, name in enumerate(self.names):
                 delay = begin + k * period + i * slot - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-                self.writes[name].pop(code, None)
-                stamp = now_ns()
-                pose = Pose2D(stamp=stamp, x=-rho, y=0.0, theta=0.0, quality=90, reflectors=6, source="nav200")
-                sent[name][code] = time.time()
-                self.publishers[name].put(pose.to_json())
+                payload = pose_for(code)
+                sent.append((name, code, time.time()))
+                self.publishers[name].put(payload)
             k += 1
             delay = begin + k * period - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
         time.sleep(0.5)
-        latencies, missing, total = [], 0, 0
-        for name in self.names:
-            for code, t_sent in sent[name].items():
-                total += 1
-                t_write = self.writes[name].get(code)
-                if t_write is None or t_write < t_sent:
-                    missing += 1
-                else:
-                    latencies.append(t_write - t_sent)
-        return latencies, total, missing
+        arrivals = self.emulators.arrivals()
+        latencies, missing = [], 0
+        for name, code, t_sent in sent:
+            t_write = first_after(arrivals[name].get(code), t_sent)
+            if t_write is None:
+                missing += 1
+            else:
+                latencies.append(t_write - t_sent)
+        return latencies, len(sent), missing
 
     def interleaved(self, hops: RawHops, samples: int, period: float = 0.1) -> tuple[list[float], list[float], int]:
         """One truck's pose, then a baseline round trip, every ``period`` (localisation's default 10 Hz; the plc
         loops at its default 20 Hz): (latencies, baseline, poses unanswered)."""
         name = self.names[0]
-        writes, publisher = self.writes[name], self.publishers[name]
+        publisher = self.publishers[name]
         latencies, baseline, missing = [], [], 0
         for k in range(samples):
             code = 100 + k % CODES
-            writes.pop(code, None)
-            pose = Pose2D(
-                stamp=now_ns(), x=-2.0 * code / 1000.0, y=0.0, theta=0.0, quality=90, reflectors=6, source="nav200"
-            )
-            payload = pose.to_json()  # encoded before the clock starts, as the baseline's payload is
+            payload = pose_for(code)  # encoded before the clock starts, as the baseline's payload is
             sent = time.time()
             publisher.put(payload)
             time.sleep(period / 2)
-            written = writes.get(code)
-            if written is None or written < sent:
+            written = self.emulators.arrival(name, code, after=sent)
+            if written is None:
                 missing += 1
             else:
                 latencies.append(written - sent)
@@ -310,11 +242,13 @@ class Trucks:
     def close(self) -> None:
         for pub in self.publishers.values():
             pub.undeclare()
-        self._stop_cycle.set()
-        self._cycle_thread.join(timeout=2.0)
-        for server in self.servers:
-            server.stop()
-        self.loop.stop()
+        self.emulators.close()
+
+
+def pose_for(code: int) -> bytes:
+    """A pose whose speed setpoint is ``code`` counts (ρ = 2 code mm, straight at the goal: v = k_v ρ)."""
+    rho = 2.0 * code / 1000.0
+    return Pose2D(stamp=now_ns(), x=-rho, y=0.0, theta=0.0, quality=90, reflectors=6, source="nav200").to_json()
 
 
 def run_latency(args: argparse.Namespace) -> BenchReport:
@@ -358,9 +292,11 @@ def run_fleet(args: argparse.Namespace) -> BenchReport:
             bench = Bench(Path(tmp))
             try:
                 trucks = Trucks(bench, size, Path(tmp), args.per_process, args.plc_rate)
-                before, begin = bench.cpu_seconds(), time.monotonic()
+                extra = {"emulated PLCs": trucks.emulators.pid}
+                before, begin = bench.cpu_seconds(extra), time.monotonic()
                 latencies, total, missing = trucks.drive(args.fleet_seconds)
-                share = {k: (v - before[k]) / (time.monotonic() - begin) for k, v in bench.cpu_seconds().items()}
+                now = bench.cpu_seconds(extra)
+                share = {k: (v - before[k]) / (time.monotonic() - begin) for k, v in now.items()}
                 trucks.close()
             except RuntimeError as error:
                 rows.append(f"{size}: {error}")
@@ -370,7 +306,7 @@ def run_fleet(args: argparse.Namespace) -> BenchReport:
         p99 = percentile(latencies, 99) * 1e3 if latencies else float("inf")
         cpu = ", ".join(f"{name} {100 * value:.0f} %" for name, value in share.items())
         rows.append(
-            f"{size} trucks: p99 {p99:.1f} ms, {missing}/{total} poses without a setpoint; CPU (of one core) {cpu}"
+            f"{size} trucks: p99 {p99:.1f} ms, {missing}/{total} poses without a setpoint; CPU (1 core = 100 %) {cpu}"
         )
         if p99 > 20.0 or missing:
             break
@@ -382,7 +318,7 @@ def run_fleet(args: argparse.Namespace) -> BenchReport:
     report.notes.append(
         f"{args.per_process} trucks per controller process and per plc process (one Zenoh session, a thread per "
         f"truck), plc loops at {args.plc_rate:g} Hz; poses published by the bench at 10 Hz per truck, PLCs "
-        "emulated in the bench process (one asyncio loop), all on this machine"
+        "emulated in a child process of the bench (one asyncio loop, one thread stepping them), all on this machine"
     )
     return report
 
