@@ -44,7 +44,7 @@ CODES = 400
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-samples", type=int, default=300)
-    parser.add_argument("--fleet-sizes", default="1,2,4,8,12,16", help="truck counts tried by bench fleet")
+    parser.add_argument("--fleet-sizes", default="10,20,30,40,50,60,70", help="truck counts tried by bench fleet")
     parser.add_argument("--fleet-seconds", type=float, default=8.0)
     parser.add_argument(
         "--per-process",
