@@ -184,22 +184,26 @@ class Trucks:
                 raise RuntimeError("the PLC emulators were not enabled")
             time.sleep(0.1)
 
-    def drive(self, seconds: float, rate: float = 10.0) -> tuple[list[float], int, int]:
-        """Publish poses at ``rate`` per truck; returns latencies (s), poses sent and poses without a write."""
+    def drive(self, seconds: float, rate: float = 10.0, warmup: float = 1.0) -> tuple[list[float], int, int]:
+        """Publish poses at ``rate`` per truck for ``warmup`` + ``seconds``; returns latencies (s), poses sent and
+        poses without a write, of the last ``seconds`` (the first second of a goal is the plc's enable sequence
+        and the services' first calls, not the steady state measured)."""
         sent: list[tuple[str, int, float]] = []
         period = 1.0 / rate
         begin = time.monotonic()
         k = 0
+        warmup_rounds = round(warmup * rate)
         # The trucks' sensors are not synchronised: truck i publishes at phase i / N of the period.
         slot = period / len(self.names)
-        while time.monotonic() - begin < seconds:
+        while time.monotonic() - begin < seconds + warmup:
             code = 100 + k % CODES
             for i, name in enumerate(self.names):
                 delay = begin + k * period + i * slot - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
                 payload = pose_for(code)
-                sent.append((name, code, time.time()))
+                if k >= warmup_rounds:
+                    sent.append((name, code, time.time()))
                 self.publishers[name].put(payload)
             k += 1
             delay = begin + k * period - time.monotonic()
