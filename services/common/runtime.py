@@ -6,6 +6,7 @@ Callbacks never block and never raise: a payload that fails validation is droppe
 
 from __future__ import annotations
 
+import gc
 import logging
 import queue
 import signal
@@ -91,8 +92,14 @@ class ServiceRuntime:
         self._session = None
 
     def announce(self) -> None:
-        """Declare ``<root>/<vehicle>/alive/<service>``: the service is up (once)."""
+        """Declare ``<root>/<vehicle>/alive/<service>``: the service is up (once).
+
+        Everything built until now (modules, schemas, sessions) lives as long as the process: it is frozen out
+        of the garbage collector, whose full collections would otherwise scan it and pause every callback of
+        the process (every truck of a multi-vehicle one) for milliseconds.
+        """
         self._announce = False
+        gc.freeze()
         self._declared.append(self.session.liveliness().declare_token(self.key(ALIVE, service=self.service)))
 
     def install_signal_handlers(self) -> None:

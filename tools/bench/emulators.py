@@ -10,6 +10,7 @@ pipe, never on the timed path.
 from __future__ import annotations
 
 import contextlib
+import gc
 import multiprocessing
 import threading
 from collections.abc import Callable
@@ -119,6 +120,11 @@ def _serve(names: list[str], conn: Connection) -> None:
 
     stepper = threading.Thread(target=cycle, name="bench-plc-cycle", daemon=True)
     stepper.start()
+    # Stand-ins for PLCs, which have no garbage collector: a collection pausing this one interpreter would stall
+    # every truck's exchange at once. What the servers set up stays frozen; the rest is short-lived.
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     conn.send({name: server.url for name, server in zip(names, servers, strict=True)})
     try:
         while True:
