@@ -72,7 +72,10 @@ def first_after(times: list[float] | None, after: float) -> float | None:
 
 
 def _serve(names: list[str], conn: Connection) -> None:
+    import logging
     import time
+
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # a fresh interpreter: the servers' shutdown noise
 
     loop = EventLoopThread()
     arrivals: dict[str, float] = dict.fromkeys(names, 0.0)
