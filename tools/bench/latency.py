@@ -162,8 +162,7 @@ class RawHops:
 class Trucks:
     """N trucks: controller and plc processes, PLC emulators in a child process, poses published from here."""
 
-    def __init__(self, bench: Bench, count: int, folder: Path, per_process: int = 1, plc_rate: float = 20.0) -> None:
-        self.bench = bench
+    def __init__(self, bench: Bench, count: int, per_process: int = 1, plc_rate: float = 20.0) -> None:
         self.names = [f"bench-{i + 1}" for i in range(count)]
         self.emulators = EmulatedPlcs(self.names)
         urls = self.emulators.urls
@@ -261,7 +260,7 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
     with tempfile.TemporaryDirectory() as tmp:
         bench = Bench(Path(tmp))
         try:
-            trucks = Trucks(bench, 1, Path(tmp))
+            trucks = Trucks(bench, 1)
             hops = RawHops(bench)
             latencies, baseline, missing = trucks.interleaved(hops, args.latency_samples + warmup)
             hops.close()
@@ -295,7 +294,7 @@ def run_fleet(args: argparse.Namespace) -> BenchReport:
         with tempfile.TemporaryDirectory() as tmp:
             bench = Bench(Path(tmp))
             try:
-                trucks = Trucks(bench, size, Path(tmp), args.per_process, args.plc_rate)
+                trucks = Trucks(bench, size, args.per_process, args.plc_rate)
                 extra = {"emulated PLCs": trucks.emulators.pid}
                 before, begin = bench.cpu_seconds(extra), time.monotonic()
                 latencies, total, missing = trucks.drive(args.fleet_seconds)
