@@ -2,9 +2,11 @@
 
 Each truck's ``PlcModel`` is served on a TCP port through the real pymodbus server; one thread steps every
 model on the 10 ms cycle. For each speed setpoint (a unique code per pose) the child keeps when the Modbus frame
-carrying it arrived on the socket (pymodbus's receive trace, before decoding): the moment it left the plc
-service (every time the code is newly written, so codes may be reused). The bench talks to the child over a
-pipe, never on the timed path.
+carrying it left the plc service (every time the code is newly written, so codes may be reused), taken one of two
+ways: ``"kernel"``, the kernel's receive stamp on a relay in front of the server (``tools.bench.stamping``: the
+time of the service's ``send``, nothing of the emulator in it); ``"server"``, when pymodbus's receive trace sees
+the bytes (before decoding; this adds the emulator's own wake-up, and costs no relay thread per truck). The bench
+talks to the child over a pipe, never on the timed path.
 """
 
 from __future__ import annotations
@@ -22,15 +24,18 @@ from services.common.zenoh_config import free_port
 from services.plc.registers import DEFAULT_MAP
 from sim.plc.model import PlcModel
 from sim.plc.server import EventLoopThread, PlcServer
+from tools.bench.stamping import StampingRelay
 
 
 class EmulatedPlcs:
     """PLC emulators for ``names`` in a child process; ``urls`` are what the plc services open."""
 
-    def __init__(self, names: list[str]) -> None:
+    def __init__(self, names: list[str], stamps: str = "kernel") -> None:
+        if stamps not in ("kernel", "server"):
+            raise ValueError(f"stamps must be 'kernel' or 'server', got {stamps!r}")
         context = multiprocessing.get_context("spawn")  # the parent holds a Zenoh session: never fork it
         self._conn, child = context.Pipe()
-        self.process = context.Process(target=_serve, args=(names, child), name="bench-plcs", daemon=True)
+        self.process = context.Process(target=_serve, args=(names, child, stamps), name="bench-plcs", daemon=True)
         self.process.start()
         if not self._conn.poll(60.0):
             raise RuntimeError("the PLC emulators did not start")
@@ -71,25 +76,31 @@ def first_after(times: list[float] | None, after: float) -> float | None:
     return next((t for t in times or () if t >= after), None)
 
 
-def _serve(names: list[str], conn: Connection) -> None:
+def _serve(names: list[str], conn: Connection, stamps: str) -> None:
     import logging
     import time
 
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # a fresh interpreter: the servers' shutdown noise
 
     loop = EventLoopThread()
-    arrivals: dict[str, float] = dict.fromkeys(names, 0.0)
+    arrivals: dict[str, float | None] = dict.fromkeys(names, None)
     writes: dict[str, dict[int, list[float]]] = {name: {} for name in names}
     last_code: dict[str, int] = dict.fromkeys(names, -1)
     models: dict[str, PlcModel] = {}
     servers = []
     speed_address = DEFAULT_MAP["speed_setpoint"].address
 
-    def tap(name: str) -> Callable[[bytes], None]:
+    def trace(name: str) -> Callable[[bytes], None]:
         def on_receive(data: bytes) -> None:
             arrivals[name] = time.time()
 
         return on_receive
+
+    def kernel(name: str) -> Callable[[float | None, bytes], None]:
+        def on_request(stamp: float | None, data: bytes) -> None:
+            arrivals[name] = stamp
+
+        return on_request
 
     def hook(name: str, model: PlcModel) -> None:
         original, seen = model.write_holding, writes[name]
@@ -100,17 +111,28 @@ def _serve(names: list[str], conn: Connection) -> None:
             offset = speed_address - address
             if 0 <= offset < len(values) and values[offset] != last_code[name]:
                 last_code[name] = values[offset]
-                seen.setdefault(values[offset], []).append(arrivals[name])
+                stamp = arrivals[name]
+                if stamp is not None:
+                    seen.setdefault(values[offset], []).append(stamp)
             original(address, values)
 
         model.write_holding = write_holding  # type: ignore[method-assign]
 
+    urls: dict[str, str] = {}
+    relays: list[StampingRelay] = []
     for name in names:
         model = PlcModel()
         hook(name, model)
         models[name] = model
-        server = PlcServer(model, listen=("127.0.0.1", free_port()), loop=loop, run_cycle=False, on_receive=tap(name))
+        listen = ("127.0.0.1", free_port())
+        server = PlcServer(
+            model, listen=listen, loop=loop, run_cycle=False, on_receive=trace(name) if stamps == "server" else None
+        )
         servers.append(server.start())
+        urls[name] = server.url
+        if stamps == "kernel":
+            relays.append(StampingRelay(listen, kernel(name)))
+            urls[name] = relays[-1].url
     stop = threading.Event()
 
     def cycle() -> None:
@@ -128,7 +150,7 @@ def _serve(names: list[str], conn: Connection) -> None:
     gc.collect()
     gc.freeze()
     gc.disable()
-    conn.send({name: server.url for name, server in zip(names, servers, strict=True)})
+    conn.send(urls)
     try:
         while True:
             request = conn.recv()
@@ -144,6 +166,8 @@ def _serve(names: list[str], conn: Connection) -> None:
         pass
     stop.set()
     stepper.join(2.0)
+    for relay in relays:
+        relay.close()
     for server in servers:
         server.stop()
     loop.stop()

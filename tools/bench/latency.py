@@ -2,13 +2,14 @@
 the plc service (two Zenoh hops plus the controller), against two raw Zenoh hops in the same run.
 
 The bench stands in for localisation (it publishes ``Pose2D`` where the service would) and for the PLCs (PLC
-emulators in a child process, ``tools.bench.emulators``); the real ``controller`` and ``plc`` processes run on
-a real router. A setpoint has
-left the plc service when its Modbus frame arrives at the emulator's socket: that is the time taken (before the
-emulator's own pymodbus decodes it). Each pose is placed so that its speed setpoint (mm/s) is unique, which
-ties every write to its pose. The baseline: the same payload sizes bench → a relay process → bench, through
-the same router; ``bench latency`` takes one baseline sample between every two poses, so both see the same
-machine (a shared 2-core one) and the same bench process (emulator running).
+emulators in a child process, ``tools.bench.emulators``); the real ``controller`` and ``plc`` processes run on a
+real router. A setpoint has left the plc service when its Modbus frame reaches the emulator's socket:
+``bench latency`` takes the kernel's receive stamp there (on loopback, the time of the service's ``send``),
+``bench fleet`` the moment the emulator's pymodbus sees the bytes (later by the emulator's wake-up, with no relay
+thread per truck). Each pose is placed so that its speed setpoint (mm/s) is unique, which ties every write to its
+pose. The baseline: the same payload sizes bench → a relay process → bench, through the same router;
+``bench latency`` takes one baseline sample between every two poses, so both see the same machine (a shared
+2-core one) and the same bench process (emulator running).
 """
 
 from __future__ import annotations
@@ -162,9 +163,11 @@ class RawHops:
 class Trucks:
     """N trucks: controller and plc processes, PLC emulators in a child process, poses published from here."""
 
-    def __init__(self, bench: Bench, count: int, per_process: int = 1, plc_rate: float = 20.0) -> None:
+    def __init__(
+        self, bench: Bench, count: int, per_process: int = 1, plc_rate: float = 20.0, stamps: str = "kernel"
+    ) -> None:
         self.names = [f"bench-{i + 1}" for i in range(count)]
-        self.emulators = EmulatedPlcs(self.names)
+        self.emulators = EmulatedPlcs(self.names, stamps)
         urls = self.emulators.urls
         common = ["--connect", bench.endpoint, "--log-level", "WARNING"]
         for first in range(0, count, per_process):
@@ -281,7 +284,8 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
         )
     report.notes.append(
         f"{len(latencies)} poses timed, {missing} without a matching write; {len(baseline)} baseline round trips "
-        f"interleaved with them, median {statistics.median(baseline) * 1e3:.2f} ms"
+        f"interleaved with them, median {statistics.median(baseline) * 1e3:.2f} ms; a setpoint is timed by the "
+        "kernel's receive stamp on the emulator's socket"
     )
     return report
 
@@ -294,7 +298,7 @@ def run_fleet(args: argparse.Namespace) -> BenchReport:
         with tempfile.TemporaryDirectory() as tmp:
             bench = Bench(Path(tmp))
             try:
-                trucks = Trucks(bench, size, args.per_process, args.plc_rate)
+                trucks = Trucks(bench, size, args.per_process, args.plc_rate, stamps="server")
                 extra = {"emulated PLCs": trucks.emulators.pid}
                 before, begin = bench.cpu_seconds(extra), time.monotonic()
                 latencies, total, missing = trucks.drive(args.fleet_seconds)
