@@ -56,6 +56,8 @@ class ServiceRuntime:
         """Declare the liveliness token on entry; a service that must subscribe first calls ``announce()``."""
         self._declared: list[Any] = []
         self._publishers: dict[str, Any] = {}
+        self._publisher_of: dict[tuple[str, str | None], Any] = {}
+        """(key spec, vehicle) → publisher: ``publish`` formats and checks a key once, not per message."""
         self._health_thread: threading.Thread | None = None
         self._lock = threading.Lock()
         self._workers: list[threading.Thread] = []
@@ -126,7 +128,10 @@ class ServiceRuntime:
             return publisher
 
     def publish(self, spec: KeySpec, message: Message, vehicle: str | None = None) -> None:
-        self._publisher(self.key(spec, vehicle)).put(message.to_json())
+        publisher = self._publisher_of.get((spec.name, vehicle))
+        if publisher is None:
+            publisher = self._publisher_of[(spec.name, vehicle)] = self._publisher(self.key(spec, vehicle))
+        publisher.put(message.to_json())
         self.health.sent()
 
     def subscribe(self, spec: KeySpec, callback: Callable[[Message, str], None], vehicle: str | None = None) -> None:
@@ -135,6 +140,8 @@ class ServiceRuntime:
         if model is None:
             raise ValueError(f"{spec.name} carries no messages")
         expr = spec.pattern(vehicle or self.vehicle, self.root)
+        fixed_key = None if "*" in expr else expr
+        """A subscription to one key need not ask each sample for its key (a call into Zenoh per message)."""
 
         def on_sample(sample: Any) -> None:
             self.health.received()
@@ -144,7 +151,7 @@ class ServiceRuntime:
                 self.health.reject(error.reason, f"{sample.key_expr}: {error.detail}")
                 return
             try:
-                callback(message, str(sample.key_expr))
+                callback(message, fixed_key or str(sample.key_expr))
             except Exception:
                 self.health.reject("callback_error", str(sample.key_expr))
                 log.exception("%s: callback for %s failed", self.service, sample.key_expr)
