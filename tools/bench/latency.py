@@ -29,6 +29,7 @@ from typing import Any
 
 from schemas import DriveCommand, Goal, Pose2D, now_ns
 from services.common.zenoh_config import client_config, free_port
+from tools.args import positive_float, positive_int
 from tools.bench.emulators import EmulatedPlcs, first_after
 from tools.bench.report import BenchReport, Figure
 
@@ -44,16 +45,25 @@ CODES = 400
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--latency-samples", type=int, default=300)
+    parser.add_argument("--latency-samples", type=positive_int, default=300)
+    parser.add_argument(
+        "--pose-rate",
+        type=positive_float,
+        default=10.0,
+        help="poses per second in bench latency (default 10, localisation's rate; each is followed by a baseline "
+        "round trip half a period later)",
+    )
     parser.add_argument("--fleet-sizes", default="10,20,30,40,50,60,70", help="truck counts tried by bench fleet")
-    parser.add_argument("--fleet-seconds", type=float, default=8.0)
+    parser.add_argument("--fleet-seconds", type=positive_float, default=8.0)
     parser.add_argument(
         "--per-process",
-        type=int,
+        type=positive_int,
         default=10,
         help="trucks served by each controller and each plc process in bench fleet (default 10)",
     )
-    parser.add_argument("--plc-rate", type=float, default=10.0, help="plc loop rate in bench fleet (default 10 Hz)")
+    parser.add_argument(
+        "--plc-rate", type=positive_float, default=10.0, help="plc loop rate in bench fleet (default 10 Hz)"
+    )
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -265,7 +275,9 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
         try:
             trucks = Trucks(bench, 1)
             hops = RawHops(bench)
-            latencies, baseline, missing = trucks.interleaved(hops, args.latency_samples + warmup)
+            latencies, baseline, missing = trucks.interleaved(
+                hops, args.latency_samples + warmup, period=1.0 / args.pose_rate
+            )
             hops.close()
             trucks.close()
         finally:
@@ -284,8 +296,8 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
         )
     report.notes.append(
         f"{len(latencies)} poses timed, {missing} without a matching write; {len(baseline)} baseline round trips "
-        f"interleaved with them, median {statistics.median(baseline) * 1e3:.2f} ms; a setpoint is timed by the "
-        "kernel's receive stamp on the emulator's socket"
+        f"interleaved with them, median {statistics.median(baseline) * 1e3:.2f} ms; poses at {args.pose_rate:g} Hz; "
+        "a setpoint is timed by the kernel's receive stamp on the emulator's socket"
     )
     return report
 
