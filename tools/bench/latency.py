@@ -1,5 +1,5 @@
-"""``forkfleet bench latency`` and ``forkfleet bench fleet``: a pose leaving localisation to the setpoint leaving
-the plc service (two Zenoh hops plus the controller), against two raw Zenoh hops in the same run.
+"""``forkfleet bench latency`` (and the stack ``forkfleet bench fleet`` shares): a pose leaving localisation to the
+setpoint leaving the plc service (two Zenoh hops plus the controller), against two raw Zenoh hops in the same run.
 
 The bench stands in for localisation (it publishes ``Pose2D`` where the service would) and for the PLCs (PLC
 emulators in a child process, ``tools.bench.emulators``); the real ``controller`` and ``plc`` processes run on a
@@ -52,17 +52,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=10.0,
         help="poses per second in bench latency (default 10, localisation's rate; each is followed by a baseline "
         "round trip half a period later)",
-    )
-    parser.add_argument("--fleet-sizes", default="10,20,30,40,50,60,70", help="truck counts tried by bench fleet")
-    parser.add_argument("--fleet-seconds", type=positive_float, default=8.0)
-    parser.add_argument(
-        "--per-process",
-        type=positive_int,
-        default=10,
-        help="trucks served by each controller and each plc process in bench fleet (default 10)",
-    )
-    parser.add_argument(
-        "--plc-rate", type=positive_float, default=10.0, help="plc loop rate in bench fleet (default 10 Hz)"
     )
 
 
@@ -298,46 +287,6 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
         f"{len(latencies)} poses timed, {missing} without a matching write; {len(baseline)} baseline round trips "
         f"interleaved with them, median {statistics.median(baseline) * 1e3:.2f} ms; poses at {args.pose_rate:g} Hz; "
         "a setpoint is timed by the kernel's receive stamp on the emulator's socket"
-    )
-    return report
-
-
-def run_fleet(args: argparse.Namespace) -> BenchReport:
-    report = BenchReport("fleet")
-    best = 0
-    rows = []
-    for size in (int(s) for s in args.fleet_sizes.split(",")):
-        with tempfile.TemporaryDirectory() as tmp:
-            bench = Bench(Path(tmp))
-            try:
-                trucks = Trucks(bench, size, args.per_process, args.plc_rate, stamps="server")
-                extra = {"emulated PLCs": trucks.emulators.pid}
-                before, begin = bench.cpu_seconds(extra), time.monotonic()
-                latencies, total, missing = trucks.drive(args.fleet_seconds)
-                now = bench.cpu_seconds(extra)
-                share = {k: (v - before[k]) / (time.monotonic() - begin) for k, v in now.items()}
-                trucks.close()
-            except RuntimeError as error:
-                rows.append(f"{size}: {error}")
-                break
-            finally:
-                bench.close()
-        p99 = percentile(latencies, 99) * 1e3 if latencies else float("inf")
-        cpu = ", ".join(f"{name} {100 * value:.0f} %" for name, value in share.items())
-        rows.append(
-            f"{size} trucks: p99 {p99:.1f} ms, {missing}/{total} poses without a setpoint; CPU (1 core = 100 %) {cpu}"
-        )
-        if p99 > 20.0 or missing:
-            break
-        best = size
-    report.figures["trucks_at_10hz"] = Figure(
-        float(best), "trucks", target=">= 50 (p99 <= 20 ms, no loss)", met=best >= 50
-    )
-    report.notes += rows
-    report.notes.append(
-        f"{args.per_process} trucks per controller process and per plc process (one Zenoh session, a thread per "
-        f"truck), plc loops at {args.plc_rate:g} Hz; poses published by the bench at 10 Hz per truck, PLCs "
-        "emulated in a child process of the bench (one asyncio loop, one thread stepping them), all on this machine"
     )
     return report
 

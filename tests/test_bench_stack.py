@@ -1,0 +1,48 @@
+"""The latency and fleet benches run end to end on a small stack (real router, controller and plc processes, PLC
+emulators in a child process): every pose is tied to its own setpoint and the reports carry their figures.
+Nothing here asserts a time: the benches measure, the tests check that what they measure is there."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from tools.bench import build_parser
+from tools.bench.fleet import fleet_sizes
+from tools.bench.fleet import run as run_fleet
+from tools.bench.latency import run_latency
+
+
+def bench_args(*argv: str) -> argparse.Namespace:
+    return build_parser().parse_args(list(argv))
+
+
+@pytest.mark.timeout(120)
+def test_latency_bench_times_every_pose_by_its_kernel_stamp() -> None:
+    report = run_latency(bench_args("latency", "--latency-samples", "20", "--pose-rate", "20"))
+    assert set(report.figures) == {"pose_to_setpoint_p50", "pose_to_setpoint_p99"}
+    for figure in report.figures.values():
+        assert figure.value > 0 and figure.baseline_value is not None and figure.baseline_value > 0
+    assert report.notes[0].startswith("20 poses timed, 0 without a matching write; 20 baseline round trips")
+    assert "kernel's receive stamp" in report.notes[0]
+
+
+@pytest.mark.timeout(120)
+def test_fleet_bench_drives_the_trucks_it_is_asked_for() -> None:
+    args = bench_args("fleet", "--vehicles", "3", "--per-process", "2", "--fleet-seconds", "1")
+    report = run_fleet(args)
+    row = report.notes[0]
+    assert row.startswith("3 trucks: p99 ") and "0/30 poses without a setpoint" in row, row
+    assert "2 trucks per controller process" in report.notes[-1]
+    p99 = float(row.split("p99 ")[1].split(" ms")[0])
+    figure = report.figures["trucks_at_10hz"]
+    assert figure.value == (3.0 if p99 <= 20.0 else 0.0)
+    assert figure.met is False  # 3 trucks are short of the 50 aimed for
+
+
+def test_fleet_sizes_are_increasing_counts() -> None:
+    assert fleet_sizes("10,20,50") == [10, 20, 50]
+    for bad in ("", "10,x", "0,10", "20,10", "10,10"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            fleet_sizes(bad)
