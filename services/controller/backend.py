@@ -130,9 +130,12 @@ SCALAR: Ops = ScalarOps()
 ARRAY: Ops = ArrayOps()
 
 
+_NUMBERS = (float, int)
+
+
 def backend(*values: Any) -> Ops:
     """``SCALAR`` when every value is a Python number (numpy scalars are floats too), else ``ARRAY``."""
     for value in values:
-        if not isinstance(value, float | int):
+        if type(value) is not float and not isinstance(value, _NUMBERS):  # a float is the common case: one test
             return ARRAY
     return SCALAR

@@ -39,7 +39,7 @@ MODE_NAMES = ("global", "local", "settled", "staging")
 
 def wrap_angle(angle: Real) -> Real:
     """Wrap to (−π, π]."""
-    xp = backend(angle)
+    xp = SCALAR if type(angle) is float else backend(angle)
     value = float(angle) if xp is SCALAR else np.asarray(angle, dtype=float)
     wrapped = np.pi - (np.pi - value) % (2.0 * np.pi)
     # % may round up to 2π for inputs just above −π; fold that case back to π.
@@ -217,7 +217,10 @@ def update(
     delta_raw: Real
     if params.controller == "hybrid":
         local = in_local_set(nav, gains, state.local, options.hysteresis)
-        delta_raw = xp.where(local, steer_local(nav, v, gains), steer_global(nav, v, gains))
+        if xp is SCALAR:  # one truck: only the law in force (``where`` evaluates both)
+            delta_raw = steer_local(nav, v, gains) if local else steer_global(nav, v, gains)
+        else:
+            delta_raw = xp.where(local, steer_local(nav, v, gains), steer_global(nav, v, gains))
     else:
         local = np.zeros(np.shape(nav.rho), dtype=bool) if np.ndim(nav.rho) else False
         delta_raw = steer_global(nav, v, gains)
