@@ -53,3 +53,17 @@ def test_relay_stamps_each_request_between_its_send_and_its_reply() -> None:
 def test_kernel_stamp_ignores_other_ancillary_data() -> None:
     assert kernel_stamp([]) is None
     assert kernel_stamp([(socket.SOL_SOCKET, 1, b"\0" * 16)]) is None
+
+
+def test_relay_closes_a_client_when_its_upstream_is_gone() -> None:
+    gone = socket.create_server(("127.0.0.1", 0))
+    address = gone.getsockname()
+    gone.close()  # nothing listens there any more
+    relay = StampingRelay(address, lambda stamp, data: None)
+    try:
+        with socket.create_connection(("127.0.0.1", relay.port), timeout=2.0) as client:
+            assert client.recv(4096) == b""  # closed by the relay, which keeps serving
+        with socket.create_connection(("127.0.0.1", relay.port), timeout=2.0) as client:
+            assert client.recv(4096) == b""
+    finally:
+        relay.close()

@@ -58,8 +58,14 @@ class StampingRelay:
                 continue
             except OSError:
                 return
-            with client, socket.create_connection(self.upstream) as server:
-                self._relay(client, server)
+            with client:
+                try:
+                    server = socket.create_connection(self.upstream, timeout=2.0)
+                except OSError:
+                    continue  # the emulator is gone (stopping): the client sees its connection closed
+                with server:
+                    server.settimeout(None)
+                    self._relay(client, server)
 
     def _relay(self, client: socket.socket, server: socket.socket) -> None:
         for sock in (client, server):
