@@ -275,7 +275,12 @@ class BatchResult:
         return int(self.starts.shape[0])
 
 
-def simulate_batch(scenario: Scenario, runs: int, seed: int = 0, chunk: int = 2048) -> BatchResult:
+BATCH_CHUNK = 8192
+"""Runs per numpy pass in ``simulate_batch``: a few MB of temporaries, and numpy's per-call cost spread over
+enough trucks (2048 a chunk was ~12 % slower)."""
+
+
+def simulate_batch(scenario: Scenario, runs: int, seed: int = 0, chunk: int = BATCH_CHUNK) -> BatchResult:
     """``runs`` runs vectorised over numpy arrays; run i equals ``simulate(scenario, seed, index=i)``."""
     if runs < 1:
         raise ValueError("runs must be >= 1")

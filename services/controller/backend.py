@@ -75,55 +75,28 @@ class ScalarOps:
 
 
 class ArrayOps:
-    """numpy arrays, element-wise (0-d arrays included)."""
+    """numpy arrays, element-wise (0-d arrays included). The ufuncs are bound directly: a batch step calls these
+    hundreds of times, and a Python wrapper around each (or ``np.clip``'s own) costs more than the arithmetic."""
 
-    @staticmethod
-    def hypot(dx: Any, dy: Any) -> Any:
-        return np.hypot(dx, dy)
-
-    @staticmethod
-    def atan2(y: Any, x: Any) -> Any:
-        return np.arctan2(y, x)
-
-    @staticmethod
-    def cos(angle: Any) -> Any:
-        return np.cos(angle)
-
-    @staticmethod
-    def sin(angle: Any) -> Any:
-        return np.sin(angle)
-
-    @staticmethod
-    def abs(value: Any) -> Any:
-        return np.abs(value)
-
-    @staticmethod
-    def where(condition: Any, if_true: Any, if_false: Any) -> Any:
-        return np.where(condition, if_true, if_false)
+    hypot = staticmethod(np.hypot)
+    atan2 = staticmethod(np.arctan2)
+    cos = staticmethod(np.cos)
+    sin = staticmethod(np.sin)
+    abs = staticmethod(np.abs)
+    where = staticmethod(np.where)
 
     @staticmethod
     def clip(value: Any, low: Any, high: Any) -> Any:
-        return np.clip(value, low, high)
+        return np.minimum(np.maximum(value, low), high)  # what np.clip computes, without its Python layers
 
     @staticmethod
     def sinc(value: Any) -> Any:
         return np.sinc(np.divide(value, np.pi))
 
-    @staticmethod
-    def logical_not(value: Any) -> Any:
-        return np.logical_not(value)
-
-    @staticmethod
-    def sqrt(value: Any) -> Any:
-        return np.sqrt(value)
-
-    @staticmethod
-    def sign(value: Any) -> Any:
-        return np.sign(value)
-
-    @staticmethod
-    def minimum(a: Any, b: Any) -> Any:
-        return np.minimum(a, b)
+    logical_not = staticmethod(np.logical_not)
+    sqrt = staticmethod(np.sqrt)
+    sign = staticmethod(np.sign)
+    minimum = staticmethod(np.minimum)
 
 
 SCALAR: Ops = ScalarOps()

@@ -8,15 +8,18 @@ from __future__ import annotations
 import argparse
 import time
 
-from sim.closed_loop import simulate, simulate_batch
+from sim.closed_loop import BATCH_CHUNK, simulate, simulate_batch
 from sim.scenarios import scenario
+from tools.args import positive_int
 from tools.bench.report import BenchReport, Figure
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--single-runs", type=int, default=5, help="runs in the single-run loop")
-    parser.add_argument("--batch-runs", type=int, default=2000, help="runs in the batch")
-    parser.add_argument("--montecarlo-runs", type=int, default=10_000, help="runs of the full Monte Carlo")
+    parser.add_argument("--single-runs", type=positive_int, default=5, help="runs in the single-run loop")
+    parser.add_argument(
+        "--batch-runs", type=positive_int, default=10_000, help="runs in the batch (default 10000, a Monte Carlo's)"
+    )
+    parser.add_argument("--montecarlo-runs", type=positive_int, default=10_000, help="runs of the full Monte Carlo")
 
 
 def run(args: argparse.Namespace) -> BenchReport:
@@ -48,5 +51,8 @@ def run(args: argparse.Namespace) -> BenchReport:
     )
     success = float(batch.metrics["converged"].mean())
     report.figures["montecarlo_success"] = Figure(success, "share", target="(reported, not a target)")
-    report.notes.append(f"scenario paper-experiment, {s.steps} control steps per run, batch chunks of 2048 runs")
+    report.notes.append(
+        f"scenario paper-experiment, {s.steps} control steps per run, batch chunks of {BATCH_CHUNK} runs; a single "
+        "run is the float (math) path, the batch the numpy one"
+    )
     return report
