@@ -275,6 +275,17 @@ class BatchResult:
         return int(self.starts.shape[0])
 
 
+def _runs_last(per_run: list[NDArray[np.float64]], block: int = 256) -> NDArray[np.float64]:
+    """``np.stack(per_run, axis=-1)``, copied a block of runs at a time: one (steps, 3) array per run becomes
+    (steps, 3, runs). Stacking straight into the last axis writes every value a chunk's width away from the last
+    (5× slower at 8192 runs)."""
+    out = np.empty((*per_run[0].shape, len(per_run)))
+    for first in range(0, len(per_run), block):
+        runs = np.stack(per_run[first : first + block], axis=0)
+        out[..., first : first + len(runs)] = np.moveaxis(runs, 0, -1)
+    return out
+
+
 BATCH_CHUNK = 8192
 """Runs per numpy pass in ``simulate_batch``: a few MB of temporaries, and numpy's per-call cost spread over
 enough trucks (2048 a chunk was ~12 % slower)."""
@@ -290,8 +301,8 @@ def simulate_batch(scenario: Scenario, runs: int, seed: int = 0, chunk: int = BA
         indices = range(first, min(first + chunk, runs))
         draws = [draw_noise(seed, i, scenario.steps, scenario.measurement, scenario.disturbance) for i in indices]
         noise = NoiseDraw(
-            measurement=np.stack([d.measurement for d in draws], axis=-1),
-            inputs=np.stack([d.inputs for d in draws], axis=-1),
+            measurement=_runs_last([d.measurement for d in draws]),
+            inputs=_runs_last([d.inputs for d in draws]),
         )
         block = starts[first : first + len(indices)]
         start = (block[:, 0].copy(), block[:, 1].copy(), block[:, 2].copy())

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sim.closed_loop import RunResult, Scenario, simulate, simulate_batch
+from sim.closed_loop import RunResult, Scenario, _runs_last, simulate, simulate_batch
 from sim.scenarios import SCENARIOS, ring_starts, scenario
 
 
@@ -62,6 +62,12 @@ def test_batch_equals_single_runs_for_the_same_seeds() -> None:
         single = simulate(s, seed=11, index=i).metrics
         for name in ("final_x", "final_y", "final_theta", "steering_variation_tail", "switches"):
             assert float(single[name]) == pytest.approx(float(batch.metrics[name][i]), rel=1e-9, abs=1e-9), name
+
+
+def test_runs_are_stacked_into_the_last_axis_block_by_block() -> None:
+    rng = np.random.default_rng(3)
+    per_run = [rng.standard_normal((7, 3)) for _ in range(11)]
+    assert np.array_equal(_runs_last(per_run, block=4), np.stack(per_run, axis=-1))  # 4 + 4 + 3 runs
 
 
 def test_ring_batch_uses_every_start_pose_and_matches_single_runs() -> None:
