@@ -17,7 +17,7 @@ import multiprocessing
 import threading
 from collections.abc import Callable
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, Literal
 
 from services.common.timer import LoopTimer
 from services.common.zenoh_config import free_port
@@ -26,11 +26,14 @@ from sim.plc.model import PlcModel
 from sim.plc.server import EventLoopThread, PlcServer
 from tools.bench.stamping import StampingRelay
 
+Stamps = Literal["kernel", "server"]
+"""How a setpoint's departure is timed (see the module docstring)."""
+
 
 class EmulatedPlcs:
     """PLC emulators for ``names`` in a child process; ``urls`` are what the plc services open."""
 
-    def __init__(self, names: list[str], stamps: str = "kernel") -> None:
+    def __init__(self, names: list[str], stamps: Stamps = "kernel") -> None:
         if stamps not in ("kernel", "server"):
             raise ValueError(f"stamps must be 'kernel' or 'server', got {stamps!r}")
         context = multiprocessing.get_context("spawn")  # the parent holds a Zenoh session: never fork it
@@ -76,7 +79,7 @@ def first_after(times: list[float] | None, after: float) -> float | None:
     return next((t for t in times or () if t >= after), None)
 
 
-def _serve(names: list[str], conn: Connection, stamps: str) -> None:
+def _serve(names: list[str], conn: Connection, stamps: Stamps) -> None:
     import logging
     import time
 

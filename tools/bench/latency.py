@@ -30,7 +30,7 @@ from typing import Any
 from schemas import DriveCommand, Goal, Pose2D, now_ns
 from services.common.zenoh_config import client_config, free_port
 from tools.args import positive_float, positive_int
-from tools.bench.emulators import EmulatedPlcs, first_after
+from tools.bench.emulators import EmulatedPlcs, Stamps, first_after
 from tools.bench.report import BenchReport, Figure
 
 RELAY = (
@@ -163,7 +163,7 @@ class Trucks:
     """N trucks: controller and plc processes, PLC emulators in a child process, poses published from here."""
 
     def __init__(
-        self, bench: Bench, count: int, per_process: int = 1, plc_rate: float = 20.0, stamps: str = "kernel"
+        self, bench: Bench, count: int, per_process: int = 1, plc_rate: float = 20.0, stamps: Stamps = "kernel"
     ) -> None:
         self.names = [f"bench-{i + 1}" for i in range(count)]
         self.emulators = EmulatedPlcs(self.names, stamps)
