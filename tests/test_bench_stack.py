@@ -8,7 +8,7 @@ import argparse
 
 import pytest
 
-from tools.bench import build_parser
+from tools.bench import build_parser, passthrough
 from tools.bench.fleet import fleet_sizes
 from tools.bench.fleet import run as run_fleet
 from tools.bench.latency import run_latency
@@ -18,14 +18,32 @@ def bench_args(*argv: str) -> argparse.Namespace:
     return build_parser().parse_args(list(argv))
 
 
-@pytest.mark.timeout(120)
-def test_latency_bench_times_every_pose_by_its_kernel_stamp() -> None:
+@pytest.mark.timeout(180)
+def test_latency_bench_times_every_pose_of_the_stack_and_of_its_floor() -> None:
     report = run_latency(bench_args("latency", "--latency-samples", "20", "--pose-rate", "20"))
-    assert set(report.figures) == {"pose_to_setpoint_p50", "pose_to_setpoint_p99"}
+    assert set(report.figures) == {
+        "pose_to_setpoint_p50",
+        "pose_to_setpoint_p99",
+        "pass_through_floor_p50",
+        "pass_through_floor_p99",
+    }
     for figure in report.figures.values():
-        assert figure.value > 0 and figure.baseline_value is not None and figure.baseline_value > 0
-    assert report.notes[0].startswith("20 poses timed, 0 without a matching write; 20 baseline round trips")
-    assert "kernel's receive stamp" in report.notes[0]
+        assert figure.value is not None and figure.value > 0
+        assert figure.baseline_value is not None and figure.baseline_value > 0
+    assert report.figures["pose_to_setpoint_p50"].target == "ratio <= 1.5"
+    assert report.figures["pass_through_floor_p50"].met is None  # the floor explains the figure, it has no target
+    timed = "20 poses timed, 0 without a matching write; 20 baseline round trips"
+    assert report.notes[0].startswith(f"controller and plc: {timed}"), report.notes[0]
+    assert report.notes[1].startswith("pass-through stand-ins") and timed in report.notes[1], report.notes[1]
+    assert "kernel's receive stamp" in report.notes[-1]
+
+
+def test_latency_floor_can_be_left_out_and_stand_ins_refuse_a_plc_without_its_port() -> None:
+    assert bench_args("latency").floor is True
+    assert bench_args("latency", "--no-floor").floor is False
+    with pytest.raises(SystemExit) as exit_info:
+        passthrough.main(["plc", "--vehicle", "floor-1", "--connect", "tcp/127.0.0.1:9"])
+    assert exit_info.value.code == 2
 
 
 @pytest.mark.timeout(120)

@@ -24,6 +24,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,13 @@ CODES = 400
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-samples", type=positive_int, default=300)
+    parser.add_argument(
+        "--floor",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also time pass-through stand-ins for the controller and plc (tools.bench.passthrough: decode, "
+        "answer, write one Modbus frame; none of forkfleet's logic), the floor of this pipeline (default on)",
+    )
     parser.add_argument(
         "--pose-rate",
         type=positive_float,
@@ -113,16 +121,22 @@ class Bench:
         args = [str(a) for a in proc.args] if isinstance(proc.args, list) else []
         return args[3] if len(args) > 3 and args[1:3] == ["-m", "tools.cli"] else "other"
 
-    def close(self) -> None:
-        self.session.close()
-        for proc in reversed(self.procs):
+    def stop(self, procs: list[subprocess.Popen[bytes]]) -> None:
+        """SIGTERM ``procs`` (SIGKILL after 10 s) and forget them."""
+        for proc in reversed(procs):
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGTERM)
-        for proc in self.procs:
+        for proc in procs:
             try:
                 proc.wait(10)
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        self.procs = [proc for proc in self.procs if proc not in procs]
+
+    def close(self) -> None:
+        self.session.close()
+        self.stop(self.procs)
         self.log.close()
 
 
@@ -163,17 +177,32 @@ class Trucks:
     """N trucks: controller and plc processes, PLC emulators in a child process, poses published from here."""
 
     def __init__(
-        self, bench: Bench, count: int, per_process: int = 1, plc_rate: float = 20.0, stamps: Stamps = "kernel"
+        self,
+        bench: Bench,
+        count: int,
+        per_process: int = 1,
+        plc_rate: float = 20.0,
+        stamps: Stamps = "kernel",
+        pass_through: bool = False,
     ) -> None:
-        self.names = [f"bench-{i + 1}" for i in range(count)]
+        self.names = [f"{'floor' if pass_through else 'bench'}-{i + 1}" for i in range(count)]
         self.emulators = EmulatedPlcs(self.names, stamps)
         urls = self.emulators.urls
         common = ["--connect", bench.endpoint, "--log-level", "WARNING"]
-        for first in range(0, count, per_process):
-            group = self.names[first : first + per_process]
-            bench.spawn("controller", *(a for n in group for a in ("--vehicle", n)), *common)
-            links = [a for n in group for a in ("--vehicle", n, "--port", urls[n])]
-            bench.spawn("plc", *links, "--rate", f"{plc_rate:g}", *common)
+        self.bench = bench
+        spawned = len(bench.procs)
+        if pass_through:  # one pair of stand-ins per truck
+            for name in self.names:
+                stand_in = [sys.executable, "-m", "tools.bench.passthrough", "--vehicle", name, "--connect"]
+                bench.spawn(raw=[*stand_in, bench.endpoint, "controller"])
+                bench.spawn(raw=[*stand_in, bench.endpoint, "plc", "--port", urls[name]])
+        else:
+            for first in range(0, count, per_process):
+                group = self.names[first : first + per_process]
+                bench.spawn("controller", *(a for n in group for a in ("--vehicle", n)), *common)
+                links = [a for n in group for a in ("--vehicle", n, "--port", urls[n])]
+                bench.spawn("plc", *links, "--rate", f"{plc_rate:g}", *common)
+        self.procs = bench.procs[spawned:]
         bench.wait_tokens({f"fleet/{n}/alive/{s}" for n in self.names for s in ("controller", "plc")})
         self.publishers = {n: bench.session.declare_publisher(f"fleet/{n}/pose") for n in self.names}
         for name in self.names:
@@ -245,8 +274,10 @@ class Trucks:
         return latencies, baseline, missing
 
     def close(self) -> None:
+        """Stop the trucks' processes and emulators (the bench's router and session stay)."""
         for pub in self.publishers.values():
             pub.undeclare()
+        self.bench.stop(self.procs)
         self.emulators.close()
 
 
@@ -256,24 +287,49 @@ def pose_for(code: int) -> bytes:
     return Pose2D(stamp=now_ns(), x=-rho, y=0.0, theta=0.0, quality=90, reflectors=6, source="nav200").to_json()
 
 
+WARMUP_POSES = 20
+
+
+@dataclass(frozen=True)
+class Timings:
+    latencies: list[float]
+    baseline: list[float]
+    missing: int
+
+    def note(self, what: str) -> str:
+        return (
+            f"{what}: {len(self.latencies)} poses timed, {self.missing} without a matching write; "
+            f"{len(self.baseline)} baseline round trips interleaved with them, median "
+            f"{statistics.median(self.baseline) * 1e3:.2f} ms"
+        )
+
+
+def timed_truck(bench: Bench, hops: RawHops, args: argparse.Namespace, pass_through: bool = False) -> Timings:
+    """One truck (real services, or the pass-through stand-ins) timed pose by pose against interleaved raw
+    hops; the first ``WARMUP_POSES`` of each are dropped."""
+    trucks = Trucks(bench, 1, pass_through=pass_through)
+    try:
+        latencies, baseline, missing = trucks.interleaved(
+            hops, args.latency_samples + WARMUP_POSES, period=1.0 / args.pose_rate
+        )
+    finally:
+        trucks.close()
+    return Timings(latencies[WARMUP_POSES:], baseline[WARMUP_POSES:], missing)
+
+
 def run_latency(args: argparse.Namespace) -> BenchReport:
     report = BenchReport("latency")
-    warmup = 20
     with tempfile.TemporaryDirectory() as tmp:
         bench = Bench(Path(tmp))
         try:
-            trucks = Trucks(bench, 1)
             hops = RawHops(bench)
-            latencies, baseline, missing = trucks.interleaved(
-                hops, args.latency_samples + warmup, period=1.0 / args.pose_rate
-            )
+            stack = timed_truck(bench, hops, args)
+            floor = timed_truck(bench, hops, args, pass_through=True) if args.floor else None
             hops.close()
-            trucks.close()
         finally:
             bench.close()
-    latencies, baseline = latencies[warmup:], baseline[warmup:]
     for q in (50, 99):
-        value, base = percentile(latencies, q) * 1e3, percentile(baseline, q) * 1e3
+        value, base = percentile(stack.latencies, q) * 1e3, percentile(stack.baseline, q) * 1e3
         limit = 1.5 if q == 50 else 2.0
         report.figures[f"pose_to_setpoint_p{q}"] = Figure(
             value,
@@ -283,10 +339,18 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
             target=f"ratio <= {limit}",
             met=value / base <= limit,
         )
+    report.notes.append(stack.note("controller and plc"))
+    if floor is not None:
+        for q in (50, 99):
+            report.figures[f"pass_through_floor_p{q}"] = Figure(
+                percentile(floor.latencies, q) * 1e3,
+                "ms",
+                baseline="two raw Zenoh hops (relay)",
+                baseline_value=percentile(floor.baseline, q) * 1e3,
+            )
+        report.notes.append(floor.note("pass-through stand-ins (tools.bench.passthrough), after them"))
     report.notes.append(
-        f"{len(latencies)} poses timed, {missing} without a matching write; {len(baseline)} baseline round trips "
-        f"interleaved with them, median {statistics.median(baseline) * 1e3:.2f} ms; poses at {args.pose_rate:g} Hz; "
-        "a setpoint is timed by the kernel's receive stamp on the emulator's socket"
+        f"poses at {args.pose_rate:g} Hz; a setpoint is timed by the kernel's receive stamp on the emulator's socket"
     )
     return report
 
