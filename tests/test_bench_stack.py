@@ -35,6 +35,7 @@ def test_latency_bench_times_every_pose_of_the_stack_and_of_its_floor() -> None:
     timed = "20 poses timed, 0 without a matching write; 20 baseline round trips"
     assert report.notes[0].startswith(f"controller and plc: {timed}"), report.notes[0]
     assert report.notes[1].startswith("pass-through stand-ins") and timed in report.notes[1], report.notes[1]
+    assert report.notes[2].startswith("the controller and plc take "), report.notes[2]
     assert "kernel's receive stamp" in report.notes[-1]
 
 

@@ -349,6 +349,8 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
                 baseline_value=percentile(floor.baseline, q) * 1e3,
             )
         report.notes.append(floor.note("pass-through stand-ins (tools.bench.passthrough), after them"))
+        over = statistics.median(stack.latencies) / statistics.median(floor.latencies)
+        report.notes.append(f"the controller and plc take {over:.2f}× the stand-ins' time at p50 (their logic)")
     report.notes.append(
         f"poses at {args.pose_rate:g} Hz; a setpoint is timed by the kernel's receive stamp on the emulator's socket"
     )
