@@ -9,7 +9,9 @@ real router. A setpoint has left the plc service when its Modbus frame reaches t
 thread per truck). Each pose is placed so that its speed setpoint (mm/s) is unique, which ties every write to its
 pose. The baseline: the same payload sizes bench → a relay process → bench, through the same router;
 ``bench latency`` takes one baseline sample between every two poses, so both see the same machine (a shared
-2-core one) and the same bench process (emulator running).
+2-core one) and the same bench process (emulator running). It then times pass-through stand-ins of the controller
+and plc the same way (``tools.bench.passthrough``): the floor of such a pipeline, what validation, encoding and
+pymodbus cost with none of forkfleet's logic.
 """
 
 from __future__ import annotations
@@ -174,7 +176,11 @@ class RawHops:
 
 
 class Trucks:
-    """N trucks: controller and plc processes, PLC emulators in a child process, poses published from here."""
+    """N trucks: controller and plc processes, PLC emulators in a child process, poses published from here.
+
+    ``pass_through``: the stand-ins of ``tools.bench.passthrough`` instead, a pair per truck (``per_process`` and
+    ``plc_rate`` do not apply).
+    """
 
     def __init__(
         self,

@@ -61,6 +61,7 @@ def run_plc(session: Any, vehicle: str, url: str, stop: threading.Event) -> None
         raise SystemExit(f"passthrough plc: cannot connect to {url}")
     first, _ = DEFAULT_MAP.span("holding")
     enable = 1 << DEFAULT_MAP.bit("control", "enable")
+    speed_scale, steer_scale = DEFAULT_MAP["speed_setpoint"].scale, DEFAULT_MAP["steer_setpoint"].scale
     link = threading.Lock()
     setpoint = [0, 0]
     heartbeat = 0
@@ -76,7 +77,7 @@ def run_plc(session: Any, vehicle: str, url: str, stop: threading.Event) -> None
         except MessageRejected:
             return
         with link:
-            setpoint[:] = [round(command.v * 1000) & 0xFFFF, round(command.delta * 1000) & 0xFFFF]
+            setpoint[:] = [round(command.v * speed_scale) & 0xFFFF, round(command.delta * steer_scale) & 0xFFFF]
             write()
 
     session.declare_subscriber(CMD.key(vehicle), on_command)
