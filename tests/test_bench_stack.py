@@ -36,7 +36,8 @@ def test_latency_bench_times_every_pose_of_the_stack_and_of_its_floor() -> None:
     assert report.notes[0].startswith(f"controller and plc: {timed}"), report.notes[0]
     assert report.notes[1].startswith("pass-through stand-ins") and timed in report.notes[1], report.notes[1]
     assert report.notes[2].startswith("the controller and plc take "), report.notes[2]
-    assert "kernel's receive stamp" in report.notes[-1]
+    assert "kernel's receive stamp" in report.notes[-2]
+    assert report.notes[-1].startswith("this machine's caches: one controller step"), report.notes[-1]
 
 
 def test_latency_floor_can_be_left_out_and_stand_ins_refuse_a_plc_without_its_port() -> None:

@@ -33,6 +33,7 @@ from typing import Any
 from schemas import DriveCommand, Goal, Pose2D, now_ns
 from services.common.zenoh_config import client_config, free_port
 from tools.args import positive_float, positive_int
+from tools.bench.coldcache import cache_note
 from tools.bench.emulators import EmulatedPlcs, Stamps, first_after
 from tools.bench.report import BenchReport, Figure
 
@@ -360,6 +361,7 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
     report.notes.append(
         f"poses at {args.pose_rate:g} Hz; a setpoint is timed by the kernel's receive stamp on the emulator's socket"
     )
+    report.notes.append(cache_note(pause=1.0 / args.pose_rate))
     return report
 
 
