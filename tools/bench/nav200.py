@@ -10,12 +10,15 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 import random
 import statistics
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -122,7 +125,10 @@ def reconnect_time() -> float:
         listener = router.declare_subscriber("fleet/bench-1/pose", lambda sample: poses.append(time.monotonic()))
         settings = ZenohSettings(connect=(endpoint,))
         config = LocalisationConfig("bench-1", SerialSettings(link.url), DriverConfig(reply_timeout=0.03))
-        with ServiceRuntime("localisation", "bench-1", settings) as runtime:
+        with (
+            quiet(logging.getLogger("services.localisation.service")),
+            ServiceRuntime("localisation", "bench-1", settings) as runtime,
+        ):
             service = LocalisationService(config, runtime)
             thread = threading.Thread(target=service.run, daemon=True)
             thread.start()
@@ -138,6 +144,18 @@ def reconnect_time() -> float:
         listener.undeclare()
     link.stop()
     return first - back
+
+
+@contextlib.contextmanager
+def quiet(logger: logging.Logger) -> Iterator[None]:
+    """Only errors from ``logger`` meanwhile: the service's warnings of the port it loses and fails to reopen are
+    what the reconnect test does on purpose."""
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def _wait(predicate: Any, timeout: float) -> None:
