@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from typing import Any, TypeVar
 
 from pydantic import ValidationError
@@ -22,10 +23,14 @@ class MessageRejected(ValueError):
         self.detail = detail
 
 
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.:-]")
+
+
 def _reason(error: ValidationError) -> str:
+    """``invalid:<field>:<error type>``, a valid counter name whatever the payload's field names are."""
     first = error.errors()[0]
     loc = ".".join(str(part) for part in first["loc"]) or "message"
-    return f"invalid:{loc}:{first['type']}"[:64]
+    return _UNSAFE.sub("_", f"invalid:{loc}:{first['type']}")[:64]
 
 
 def decode(model: type[M], payload: bytes | bytearray | memoryview | str) -> M:
@@ -57,7 +62,7 @@ def _explain(loc: str, item: Any, model: type[Message]) -> str:
     limits = item.get("ctx", {})
     if kind in ("greater_than", "less_than_equal") and limits.get("gt", limits.get("le")) in (-math.pi, math.pi):
         return f"{loc}: angle {value!r} rad is outside (-pi, pi]; wrap it before sending"
-    return f"{loc}: {item['msg']}"
+    return f"{loc[:80]}: {item['msg']}"
 
 
 def encode(message: Message) -> bytes:

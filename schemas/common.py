@@ -10,7 +10,7 @@ import math
 import time
 from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 from pydantic.fields import FieldInfo
 
 VEHICLE_ID_PATTERN = r"^[a-z0-9][a-z0-9_-]{0,62}$"
@@ -19,18 +19,43 @@ FLEET_WIDE = "_"
 
 MAX_TEXT = 256
 MAX_NAME = 64
+MAX_COORDINATE = 100_000.0
+"""m: no site map reaches further from its origin; a larger coordinate is a fault, not a place."""
+MAX_DISTANCE = 1_000_000.0
+NAME_PATTERN = r"^[A-Za-z0-9_.:-]+$"
 
 
 Stamp = Annotated[int, Field(ge=0, le=2**63 - 1, strict=True, description="time in integer nanoseconds")]
 Angle = Annotated[float, Field(gt=-math.pi, le=math.pi, description="rad, in (-pi, pi]")]
-Metres = Annotated[float, Field(description="m")]
+Metres = Annotated[float, Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE, description="m, a map coordinate")]
+Distance = Annotated[float, Field(ge=0.0, le=MAX_DISTANCE, description="m")]
 Speed = Annotated[float, Field(ge=-10.0, le=10.0, description="m/s")]
 SteerAngle = Annotated[float, Field(ge=-math.pi / 2, le=math.pi / 2, description="rad")]
 VehicleId = Annotated[str, Field(pattern=VEHICLE_ID_PATTERN, description="vehicle id")]
 VehicleOrFleet = Annotated[str, Field(pattern=r"^(_|[a-z0-9][a-z0-9_-]{0,62})$")]
-Name = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.:-]+$")]
+Name = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=NAME_PATTERN)]
 Text = Annotated[str, Field(max_length=MAX_TEXT)]
+Identity = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.:-]+(/[A-Za-z0-9_.:-]+)?$")]
+"""Who sent a message or holds an e-stop: ``dispatcher``, ``operator/alice``, ``vda5050`` (the bus's
+certificate names once access control is on)."""
 Count = Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)]
+TolerancePosition = Annotated[float, Field(gt=0.0, le=10.0, description="m")]
+ToleranceHeading = Annotated[float, Field(gt=0.0, le=math.pi, description="rad")]
+MaxAge = Annotated[float, Field(gt=0.0, le=60.0, description="s")]
+DEFAULT_MAX_AGE = 5.0
+"""s: a request older than its ``max_age`` (by the receiver's clock) is refused: its sender has stopped waiting."""
+
+
+def clip_text(value: Any, limit: int = MAX_TEXT) -> Any:
+    """A string cut to ``limit`` characters (with a trailing ``…``); anything else unchanged (for validation)."""
+    if isinstance(value, str) and len(value) > limit:
+        return value[: limit - 1] + "…"
+    return value
+
+
+Reason = Annotated[str, BeforeValidator(clip_text), Field(max_length=MAX_TEXT)]
+"""Free text for people (a reason, a fault): cut to ``MAX_TEXT`` instead of refused, so building a reply or a
+status from a long reason (one that quotes a bad payload, say) can never fail."""
 
 
 def _pin_schema_fields(schema: dict[str, Any], cls: type[Any]) -> None:

@@ -6,7 +6,21 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from schemas.common import Angle, Message, Metres, Name, Stamp, Text, VehicleId
+from schemas.common import (
+    DEFAULT_MAX_AGE,
+    MAX_DISTANCE,
+    Angle,
+    Identity,
+    MaxAge,
+    Message,
+    Metres,
+    Name,
+    Reason,
+    Stamp,
+    ToleranceHeading,
+    TolerancePosition,
+    VehicleId,
+)
 from schemas.messages import GoalId, GoalState
 
 Target = Annotated[str, Field(pattern=r"^(any|[a-z0-9][a-z0-9_-]{0,62})$")]
@@ -19,7 +33,8 @@ class GoalCancel(Message):
 
     stamp: Stamp
     goal_id: GoalId | None = None
-    reason: Text = "canceled by operator"
+    reason: Reason = "canceled by operator"
+    max_age: MaxAge = DEFAULT_MAX_AGE
 
 
 class MissionStep(Message):
@@ -28,8 +43,8 @@ class MissionStep(Message):
     x: Metres
     y: Metres
     theta: Angle
-    tolerance_position: float = Field(default=0.05, gt=0.0, le=10.0)
-    tolerance_heading: float = Field(default=0.02, gt=0.0, le=3.2)
+    tolerance_position: TolerancePosition = 0.05
+    tolerance_heading: ToleranceHeading = 0.02
     dwell: float = Field(default=0.0, ge=0.0, le=3600.0, description="s to wait at the pose")
 
 
@@ -44,6 +59,7 @@ class Mission(Message):
     steps: list[MissionStep] = Field(min_length=1, max_length=100)
     reassign: bool = True
     """Hand the rest of the mission to another truck if this one goes offline."""
+    max_age: MaxAge = DEFAULT_MAX_AGE
 
 
 class DispatchRequest(Message):
@@ -55,8 +71,9 @@ class DispatchRequest(Message):
     action: Literal["cancel", "estop", "release"]
     vehicle: Target
     """A vehicle id, or ``any`` for every vehicle (e-stop and release only)."""
-    source: Name = "cli"
-    reason: Text = ""
+    source: Identity = "cli"
+    reason: Reason = ""
+    max_age: MaxAge = DEFAULT_MAX_AGE
 
 
 class DispatchReply(Message):
@@ -64,7 +81,7 @@ class DispatchReply(Message):
 
     stamp: Stamp
     accepted: bool
-    reason: Text = ""
+    reason: Reason = ""
     vehicle: VehicleId | None = None
     goal_id: GoalId | None = None
     vehicles: list[VehicleId] = Field(default_factory=list, max_length=1000)
@@ -77,12 +94,13 @@ class VehicleStatus(Message):
     services: list[Name] = Field(default_factory=list, max_length=16)
     pose: list[float] | None = Field(default=None, min_length=3, max_length=3)
     pose_age: float | None = Field(default=None, ge=0.0)
-    mode: Text = ""
+    mode: Reason = ""
     goal_id: GoalId | None = None
     goal_state: GoalState | None = None
-    error_position: float | None = Field(default=None, ge=0.0)
+    error_position: float | None = Field(default=None, ge=0.0, le=MAX_DISTANCE)
     error_heading: float | None = None
-    last_fault: Text = ""
+    last_fault: Reason = ""
+    estop_holds: list[Identity] = Field(default_factory=list, max_length=16)
     queued: int = Field(default=0, ge=0)
     mission_id: GoalId | None = None
     idle: bool = True

@@ -5,22 +5,28 @@ Units are SI (m, rad, m/s, s); stamps are integer nanoseconds since the Unix epo
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
 
 from schemas.common import (
+    DEFAULT_MAX_AGE,
+    MAX_DISTANCE,
     MAX_NAME,
     Angle,
     Count,
+    Distance,
+    Identity,
+    MaxAge,
     Message,
     Metres,
     Name,
+    Reason,
     Speed,
     Stamp,
     SteerAngle,
-    Text,
+    ToleranceHeading,
+    TolerancePosition,
     VehicleId,
     VehicleOrFleet,
 )
@@ -30,6 +36,11 @@ GoalId = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Z
 PoseSource = Literal["nav200", "sim", "truth", "replay"]
 GoalState = Literal["accepted", "active", "succeeded", "aborted", "canceled"]
 MAX_COUNTERS = 64
+MAX_ESTOP_HOLDS = 16
+"""E-stop holds a vehicle keeps at most (the dispatcher, operators, gateways, a dead-man): an engage from one
+more source is refused while the truck is already held (it cannot move while any hold is set)."""
+SetpointReason = Literal["command", "no_command", "command_timeout", "estop", "disabled", "awaiting_command"]
+"""Why the plc wrote the speed it wrote: a fresh command, or which reason made it zero."""
 
 
 class Pose2D(Message):
@@ -47,12 +58,18 @@ class Pose2D(Message):
 
 
 class DriveCommand(Message):
-    """Drive speed and steering setpoint for the rear drive-and-steer wheel."""
+    """Drive speed and steering setpoint for the rear drive-and-steer wheel.
+
+    ``epoch`` is drawn at random when a controller starts; ``seq`` counts its commands within that epoch. The
+    plc orders commands by ``seq`` within one epoch and takes a new epoch only while it holds the truck at zero.
+    """
 
     SCHEMA = "forkfleet.DriveCommand"
+    VERSION = 2
 
     stamp: Stamp
     vehicle: VehicleId
+    epoch: Count
     seq: Count
     v: Speed
     delta: SteerAngle
@@ -67,17 +84,19 @@ class ControllerState(Message):
 
     stamp: Stamp
     vehicle: VehicleId
-    rho: float = Field(ge=0.0)
+    rho: Distance
     phi: Angle
     alpha: Angle
     theta_e: Angle
-    V_g: float = Field(ge=0.0)
-    V_l: float = Field(ge=0.0)
+    V_g: float = Field(ge=0.0, le=1e12)
+    V_l: float = Field(ge=0.0, le=1e12)
     v: Speed
     delta: SteerAngle
     mode: ControlMode
     goal_id: GoalId | None = None
-    reason: Text = ""
+    reason: Reason = ""
+    epoch: Count = 0
+    """The command epoch of the controller that published this (see ``DriveCommand``)."""
 
 
 class Goal(Message):
@@ -91,11 +110,13 @@ class Goal(Message):
     x: Metres
     y: Metres
     theta: Angle
-    tolerance_position: float = Field(default=0.05, gt=0.0, le=10.0, description="m")
-    tolerance_heading: float = Field(default=0.02, gt=0.0, le=math.pi, description="rad")
+    tolerance_position: TolerancePosition = 0.05
+    tolerance_heading: ToleranceHeading = 0.02
     queue: Literal["replace", "enqueue"] = "replace"
     controller: Literal["hybrid", "global", "robust"] | None = None
     timeout: float | None = Field(default=None, gt=0.0, le=86_400.0, description="s")
+    max_age: MaxAge = DEFAULT_MAX_AGE
+    """The sender waits this long for the reply: a receiver that gets the goal later refuses it."""
 
 
 class GoalReply(Message):
@@ -106,7 +127,7 @@ class GoalReply(Message):
     stamp: Stamp
     goal_id: GoalId
     accepted: bool
-    reason: Text = ""
+    reason: Reason = ""
 
 
 class GoalStatus(Message):
@@ -118,8 +139,8 @@ class GoalStatus(Message):
     vehicle: VehicleId
     goal_id: GoalId
     state: GoalState
-    reason: Text = ""
-    error_position: float | None = Field(default=None, ge=0.0, description="m, distance to the goal")
+    reason: Reason = ""
+    error_position: float | None = Field(default=None, ge=0.0, le=MAX_DISTANCE, description="m, to the goal")
     error_heading: Angle | None = None
     accepted_at: Stamp | None = None
     started_at: Stamp | None = None
@@ -127,8 +148,8 @@ class GoalStatus(Message):
     goal_x: Metres | None = None
     goal_y: Metres | None = None
     goal_theta: Angle | None = None
-    tolerance_position: float | None = Field(default=None, gt=0.0)
-    tolerance_heading: float | None = Field(default=None, gt=0.0)
+    tolerance_position: TolerancePosition | None = None
+    tolerance_heading: ToleranceHeading | None = None
 
 
 class StatusBits(Message):
@@ -158,19 +179,31 @@ class ActuatorFeedback(Message):
     status: StatusBits = Field(default_factory=StatusBits)
     faults: list[Name] = Field(default_factory=list, max_length=16)
     heartbeat_echo: int = Field(default=0, ge=0, le=65535, strict=True)
-    odometer: float = Field(default=0.0, description="m")
+    odometer: float = Field(default=0.0, ge=-3e6, le=3e6, description="m")
+    setpoint_reason: SetpointReason = "no_command"
+    """Why the speed setpoint is what it is (``command``: a fresh command is obeyed)."""
+    command_epoch: Count | None = None
+    """The epoch of the commands the plc obeys (None: none taken yet)."""
+    estop_holds: list[Identity] = Field(default_factory=list, max_length=MAX_ESTOP_HOLDS)
+    """Who holds the e-stop engaged (empty: released)."""
 
 
 class EStop(Message):
-    """Emergency stop engaged or released for one vehicle."""
+    """Engage or release one named e-stop hold of a vehicle.
+
+    ``source`` names the hold: the truck stays stopped while any hold is engaged, and a release clears only
+    the sender's own hold — or, from an operator (``operator/<name>``), the hold named in ``hold``.
+    """
 
     SCHEMA = "forkfleet.EStop"
 
     stamp: Stamp
     vehicle: VehicleId
     engaged: bool
-    source: Name
-    reason: Text = ""
+    source: Identity
+    reason: Reason = ""
+    hold: Identity | None = None
+    """On a release by an operator: the hold to release (default: the sender's own)."""
 
 
 class Health(Message):

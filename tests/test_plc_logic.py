@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from schemas import DriveCommand, EStop
-from services.plc.gate import CommandCadence, CommandGate, EnableSequencer, EStopState
+from services.common.limits import PAPER_TRUCK
+from services.plc.gate import CommandCadence
 from services.plc.registers import (
     DEFAULT_MAP,
     Bit,
@@ -63,8 +63,14 @@ def test_feedback_round_trip_with_an_i32_odometer() -> None:
 def test_setpoints_beyond_the_limits_are_clamped_and_reported() -> None:
     block, limited = Setpoints(speed=3.0, steer=-2.0).encode(DEFAULT_MAP)
     values = DEFAULT_MAP.decode("holding", block)
-    assert values["speed_setpoint"] == 1.5 and values["steer_setpoint"] == -1.48
+    assert values["speed_setpoint"] == 1.0 and values["steer_setpoint"] == -1.48
     assert sorted(limited) == ["speed_setpoint", "steer_setpoint"]
+
+
+def test_the_register_maps_limits_are_the_trucks() -> None:
+    """The map admits no more than the controller and the plc's gate may command: one set of limits."""
+    assert DEFAULT_MAP["speed_setpoint"].limit == PAPER_TRUCK.v_max
+    assert DEFAULT_MAP["steer_setpoint"].limit == PAPER_TRUCK.delta_max
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
@@ -185,7 +191,7 @@ def test_setpoints_outside_the_plcs_limits_are_clamped_and_flagged() -> None:
     clock = Clock()
     model = plc(clock)
     raw = DEFAULT_MAP.encode("holding", {"control": 1, "speed_setpoint": 1.4, "steer_setpoint": 0.0, "heartbeat": 1})[0]
-    raw[1] = 5000  # 5 m/s written raw, beyond the map's 1.5 m/s
+    raw[1] = 5000  # 5 m/s written raw, beyond the map's 1.0 m/s
     model.write_holding(0, raw)
     write(model, clock, Setpoints(heartbeat=0))
     model.write_holding(0, raw)
@@ -194,90 +200,7 @@ def test_setpoints_outside_the_plcs_limits_are_clamped_and_flagged() -> None:
         raw[3] = (raw[3] + 1) % 65536
         model.write_holding(0, raw)
         model.step()
-    assert model.feedback().status["setpoint_limited"] and model.applied[0] == pytest.approx(1.5, abs=0.01)
-
-
-def command(seq: int, stamp: int, vehicle: str = "forklift-1", v: float = 0.5) -> DriveCommand:
-    return DriveCommand(stamp=stamp, vehicle=vehicle, seq=seq, v=v, delta=0.1, mode="global", pose_stamp=stamp)
-
-
-def test_command_gate() -> None:
-    gate = CommandGate("forklift-1", timeout_ns=300_000_000)
-    t = 10_000_000_000
-    assert gate.setpoints(t) == (0.0, 0.0, "no_command")
-    assert gate.accept(command(1, t), t + 1000) is None
-    assert gate.setpoints(t + 100_000_000) == (0.5, 0.1, "ok")
-    assert gate.accept(command(1, t), t) == "out_of_sequence"
-    assert gate.accept(command(0, t), t) == "out_of_sequence"
-    assert gate.accept(command(5, t, vehicle="forklift-2"), t) == "wrong_vehicle"
-    assert gate.accept(command(6, t - 400_000_000), t) == "stale"
-    assert gate.setpoints(t + 301_000_000) == (0.0, 0.1, "command_timeout")
-
-
-def test_estop_state_counts_sources() -> None:
-    state = EStopState()
-    state.update(EStop(stamp=1, vehicle="f", engaged=True, source="cli"))
-    state.update(EStop(stamp=2, vehicle="f", engaged=True, source="dispatcher"))
-    state.update(EStop(stamp=3, vehicle="f", engaged=False, source="cli"))
-    assert state.engaged and not state.release_pending
-    state.update(EStop(stamp=4, vehicle="f", engaged=False, source="dispatcher"))
-    assert not state.engaged and state.release_pending
-
-
-def test_enable_sequencer() -> None:
-    clean = {"watchdog_tripped": False, "estop": False, "enabled": False}
-    enabled = {"watchdog_tripped": False, "estop": False, "enabled": True}
-    tripped = {"watchdog_tripped": True, "estop": False, "enabled": False}
-    seq = EnableSequencer(pulse=0.05, confirm_timeout=0.5, reset_timeout=1.0)
-    assert seq.control(None, False, False, 0.0) == (False, False)
-    assert seq.control(clean, False, False, 0.01) == (False, False)  # enable held low for a pulse first
-    assert seq.control(clean, False, False, 0.03) == (False, False)
-    assert seq.control(clean, False, False, 0.07) == (True, False)
-    assert seq.control(enabled, False, False, 0.1) == (True, False)
-    # A trip: stay disabled until a reset is requested, then reset, settle, and a fresh enable edge.
-    assert seq.control(tripped, False, False, 1.0) == (False, False)
-    assert [seq.control(tripped, False, False, 1.1 + i) for i in range(3)] == [(False, False)] * 3
-    assert seq.control(tripped, False, True, 5.0) == (False, True)
-    # fault_reset stays high for a whole pulse, and until the PLC reports the fault gone.
-    assert seq.control(clean, False, True, 5.01) == (False, True)
-    assert seq.control(tripped, False, True, 5.2) == (False, True)
-    assert seq.control(clean, False, True, 5.3) == (False, False)
-    assert seq.control(clean, False, True, 5.32) == (False, False)
-    assert seq.control(clean, False, True, 5.36) == (True, False)
-    assert seq.control(clean, True, False, 5.4) == (False, False)  # e-stop overrides everything
-    restarted = EnableSequencer()  # a service restarted after a kill finds the PLC tripped
-    assert restarted.control(None, False, False, 0.0) == (False, False)
-    assert restarted.control(tripped, False, False, 0.1) == (False, False)
-    assert restarted.control(tripped, False, False, 0.2) == (False, False)
-
-
-def test_enable_sequencer_makes_the_edge_again_when_the_plc_missed_it() -> None:
-    clean = {"watchdog_tripped": False, "estop": False, "enabled": False}
-    seq = EnableSequencer(pulse=0.05, confirm_timeout=0.5)
-    # A PLC that never echoes its enabled state is not second-guessed ...
-    seq.control(clean, False, False, 0.0)
-    assert seq.control(clean, False, False, 0.06) == (True, False)
-    assert [seq.control(clean, False, False, 0.1 + 0.2 * i) for i in range(10)] == [(True, False)] * 10
-    # ... one that has reported it is: a later edge it misses is made again.
-    seq = EnableSequencer(pulse=0.05, confirm_timeout=0.5, echoes_enabled=True)
-    seq.control(clean, False, False, 0.0)
-    assert seq.control(clean, False, False, 0.06) == (True, False)
-    assert seq.control(clean, False, False, 0.4) == (True, False)  # not confirmed yet: still within the timeout
-    assert seq.control(clean, False, False, 0.6) == (False, False)  # missed: enable dropped ...
-    assert seq.retries == 1
-    assert seq.control(clean, False, False, 0.63) == (False, False)  # ... for a whole pulse
-    assert seq.control(clean, False, False, 0.67) == (True, False)  # and raised again
-
-
-def test_enable_sequencer_gives_up_a_reset_the_plc_does_not_take_and_retries_while_requested() -> None:
-    tripped = {"watchdog_tripped": True, "estop": False, "enabled": False}
-    seq = EnableSequencer(pulse=0.05, reset_timeout=1.0)
-    seq.control(tripped, False, False, 0.0)
-    assert seq.control(tripped, False, True, 0.1) == (False, True)
-    assert seq.control(tripped, False, True, 0.9) == (False, True)
-    assert seq.control(tripped, False, True, 1.2) == (False, False)  # the fault persists: back to latched
-    assert seq.retries == 1
-    assert seq.control(tripped, False, True, 1.3) == (False, True)  # the release is still pending: reset again
+    assert model.feedback().status["setpoint_limited"] and model.applied[0] == pytest.approx(1.0, abs=0.01)
 
 
 def _crc16(frame: bytes) -> bytes:

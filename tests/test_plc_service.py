@@ -46,12 +46,19 @@ class Bus:
         ]
 
     def command(
-        self, v: float, delta: float = 0.0, stamp: int | None = None, vehicle: str = VEHICLE, seq: int | None = None
+        self,
+        v: float,
+        delta: float = 0.0,
+        stamp: int | None = None,
+        vehicle: str = VEHICLE,
+        seq: int | None = None,
+        epoch: int = 1,
     ) -> None:
         self.seq += 1
         cmd = DriveCommand(
             stamp=stamp or now_ns(),
             vehicle=vehicle,
+            epoch=epoch,
             seq=self.seq if seq is None else seq,
             v=v,
             delta=delta,
@@ -66,8 +73,8 @@ class Bus:
             self.command(v, delta)
             time.sleep(0.1)
 
-    def estop(self, engaged: bool) -> None:
-        msg = EStop(stamp=now_ns(), vehicle=VEHICLE, engaged=engaged, source="test")
+    def estop(self, engaged: bool, source: str = "test") -> None:
+        msg = EStop(stamp=now_ns(), vehicle=VEHICLE, engaged=engaged, source=source)
         self.session.put(f"fleet/{VEHICLE}/estop", msg.to_json())
 
     def rejected(self, reason: str) -> int:
@@ -110,46 +117,62 @@ def test_the_service_obeys_fresh_commands_and_nothing_else(
     bus = Bus(zsession)
     proc = start_service(spawn, router, server.url, extra)
     try:
-        wait_for(lambda: model.enabled, 15, "the drive enabled by the service")
-        wait_for(lambda: len(bus.feedback) > 5, 5, "feedback on the bus")
+        wait_for(lambda: len(bus.feedback) > 5, 15, "feedback on the bus")
+        assert not model.enabled and bus.feedback[-1].setpoint_reason == "awaiting_command"
+        bus.stream(0.0, 0.5)  # the first fresh command makes the enable edge
+        wait_for(lambda: model.enabled, 5, "the drive enabled for a fresh command")
         bus.stream(0.5, 1.0, delta=0.2)
         assert speed_setpoint(model) == 0.5 and model.target_steer == pytest.approx(0.2)
         last = bus.feedback[-1]
         assert last.v > 0.2 and last.status.enabled and last.v_setpoint == 0.5
-        wait_for(lambda: speed_setpoint(model) == 0.0, 0.3 + 0.3, "zero speed once commands stop")
+        wait_for(lambda: speed_setpoint(model) == 0.0, 0.25 + 0.3, "zero speed once commands stop")
 
         # Commands that must never reach the registers.
         bus.command(0.7, stamp=now_ns() - 1_000_000_000)
-        bus.command(0.7, seq=1)
+        bus.command(0.7, stamp=now_ns() + 3_600_000_000_000)
+        bus.command(0.7, seq=1)  # the expired command's sequence restarts: this one is obeyed, briefly
         bus.command(0.7, vehicle="forklift-9")
+        bus.command(0.7, epoch=666)  # another epoch while a non-zero command is in force
         nan = json.loads(
             DriveCommand(
-                stamp=now_ns(), vehicle=VEHICLE, seq=10_000, v=0.7, delta=0.0, mode="global", pose_stamp=1
+                stamp=now_ns(), vehicle=VEHICLE, epoch=1, seq=10_000, v=0.7, delta=0.0, mode="global", pose_stamp=1
             ).to_json()
         )
         nan["v"] = float("nan")
         zsession.put(f"fleet/{VEHICLE}/cmd", json.dumps(nan).encode())
         zsession.put(f"fleet/{VEHICLE}/cmd", b"\x00garbage")
-        time.sleep(0.3)
-        assert speed_setpoint(model) == 0.0
+        bus.command(0.7, seq=0)
+        wait_for(lambda: speed_setpoint(model) == 0.0, 0.25 + 0.3, "zero once the one obeyed command expires")
         wait_for(
             lambda: all(
                 bus.rejected(r) >= 1
-                for r in ("stale", "out_of_sequence", "wrong_vehicle", "invalid:v:finite_number", "malformed_json")
+                for r in (
+                    "stale",
+                    "future_stamp",
+                    "out_of_sequence",
+                    "wrong_vehicle",
+                    "epoch_busy",
+                    "invalid:v:finite_number",
+                    "malformed_json",
+                )
             ),
             3,
             "every refused command counted by reason",
         )
 
-        # E-stop: zero and latched in the PLC; release resets and re-enables.
+        # E-stop: zero and latched in the PLC; the holder's release resets, and a fresh command re-enables.
         bus.estop(True)
         wait_for(lambda: model.estop_latched, 2, "the PLC's e-stop latched")
         bus.stream(0.5, 0.5)
         assert speed_setpoint(model) == 0.0 and not model.enabled
+        bus.estop(False, source="someone-else")  # not the holder: refused, still held
+        wait_for(lambda: bus.rejected("release_not_holder") >= 1, 3, "a stranger's release refused")
+        assert model.estop_latched and bus.feedback[-1].estop_holds == ["test"]
         bus.estop(False)
-        wait_for(lambda: model.enabled and not model.estop_latched, 10, "re-enabled after the release")
+        time.sleep(0.5)
+        assert not model.estop_latched and not model.enabled, "a release alone does not enable"
         bus.stream(0.4, 0.5)
-        assert speed_setpoint(model) == 0.4
+        wait_for(lambda: speed_setpoint(model) == 0.4, 2, "driving again on fresh commands")
         assert proc.proc.poll() is None
     finally:
         bus.close()
@@ -168,8 +191,8 @@ def test_sigkill_while_driving_trips_the_watchdog_and_a_restart_does_not_move_th
         bus = Bus(zsession)
         try:
             proc = start_service(spawn, router, server.url, [])
-            wait_for(lambda: model.enabled, 15, "enabled")
-            feeder = threading.Thread(target=bus.stream, args=(1.0, 6.0), daemon=True)
+            wait_for(lambda: len(bus.feedback) > 0, 15, "feedback")
+            feeder = threading.Thread(target=bus.stream, args=(1.0, 4.0), daemon=True)
             feeder.start()
             wait_for(lambda: model.applied[0] > 0.95, 5, "driving at 1 m/s")
             proc.stop(signal.SIGKILL)
@@ -178,21 +201,19 @@ def test_sigkill_while_driving_trips_the_watchdog_and_a_restart_does_not_move_th
             assert model.watchdog_tripped
             assert model.trip_time is not None and model.trip_time - killed <= 0.31
             wait_for(lambda: model.applied[0] == 0.0, 3, "standstill")
+            feeder.join()
             restarted = start_service(spawn, router, server.url, [])
             wait_for(
                 lambda: len(bus.feedback) > 0 and bus.feedback[-1].status.watchdog_tripped,
                 15,
                 "the restarted service reporting the trip",
             )
-            feeder.join()
-            bus.stream(0.5, 1.0)
+            time.sleep(1.0)
             assert not model.enabled and model.applied[0] == 0.0, "a restart alone must not move the truck"
             assert "watchdog_tripped" in bus.feedback[-1].faults
-            bus.estop(True)
-            bus.estop(False)  # the operator's release resets the trip
-            wait_for(lambda: model.enabled, 10, "enabled again after the release")
-            bus.stream(0.5, 0.6)
-            assert speed_setpoint(model) == 0.5
+            # Fresh commands show the link is back: the trip is reset and an enable edge made for them.
+            bus.stream(0.5, 1.0)
+            wait_for(lambda: speed_setpoint(model) == 0.5 and model.enabled, 2, "driving on fresh commands")
             assert restarted.stop() == 0
         finally:
             bus.close()
@@ -209,7 +230,9 @@ def test_garbage_bad_crcs_and_port_loss_on_the_line(
         bus = Bus(zsession)
         proc = start_service(spawn, router, server.url, ["--parity", "N"])
         try:
-            wait_for(lambda: model.enabled, 15, "enabled")
+            wait_for(lambda: len(bus.feedback) > 0, 15, "feedback")
+            bus.stream(0.0, 0.3)
+            wait_for(lambda: model.enabled, 5, "enabled")
             server.modem.corrupt = 0.15
             for _ in range(20):
                 server.modem.inject_noise(b"\x01\x03\xff\x00garbage")
@@ -219,6 +242,9 @@ def test_garbage_bad_crcs_and_port_loss_on_the_line(
             wait_for(lambda: bus.counter("exchanges") > before + 10, 5, "exchanges continuing through the noise")
             server.modem.corrupt = 0.0
             assert proc.proc.poll() is None
+            assert bus.counter("exchange_failures") > 0 and not model.enabled, "a failed exchange drops enable"
+            bus.stream(0.0, 0.5)
+            wait_for(lambda: model.enabled, 5, "enabled again by fresh commands")
             # The port vanishes: the PLC's watchdog trips and holds; the service reopens when it returns.
             server.modem.unplug()
             wait_for(lambda: model.watchdog_tripped, 2, "the watchdog holding the truck")
@@ -226,9 +252,9 @@ def test_garbage_bad_crcs_and_port_loss_on_the_line(
             server.modem.start()
             wait_for(lambda: bus.counter("reconnects") >= 1, 8, "the service reconnected")
             wait_for(lambda: bool(bus.feedback) and bus.feedback[-1].status.watchdog_tripped, 3, "trip reported")
-            bus.estop(True)
-            bus.estop(False)
-            wait_for(lambda: model.enabled, 10, "enabled after the operator's release")
+            assert not model.enabled, "a reopened link does not enable by itself"
+            bus.stream(0.0, 0.5)
+            wait_for(lambda: model.enabled, 5, "enabled for fresh commands after the reopen")
         finally:
             bus.close()
         assert proc.stop() == 0

@@ -46,7 +46,7 @@ EXAMPLES: dict[type[Message], dict[str, object]] = {
         reflectors=4,
         source="nav200",
     ),
-    DriveCommand: dict(stamp=2, vehicle="forklift-1", seq=7, v=0.5, delta=-0.3, mode="global", pose_stamp=1),
+    DriveCommand: dict(stamp=2, vehicle="forklift-1", epoch=3, seq=7, v=0.5, delta=-0.3, mode="global", pose_stamp=1),
     ControllerState: dict(
         stamp=3,
         vehicle="forklift-1",
@@ -140,7 +140,7 @@ def test_round_trip_through_json(model: type[Message]) -> None:
     payload = message.to_json()
     data = json.loads(payload)
     assert data["schema"] == model.SCHEMA
-    assert data["version"] == 1
+    assert data["version"] == model.VERSION
     assert decode(model, payload) == message
 
 
@@ -148,7 +148,7 @@ def test_round_trip_through_json(model: type[Message]) -> None:
 def test_json_schema_pins_name_and_version(model: type[Message]) -> None:
     schema = model.model_json_schema()
     assert schema["properties"]["schema"]["const"] == model.SCHEMA
-    assert schema["properties"]["version"]["const"] == 1
+    assert schema["properties"]["version"]["const"] == model.VERSION
     assert schema["additionalProperties"] is False
 
 
@@ -194,11 +194,32 @@ def test_pi_itself_is_a_valid_angle() -> None:
     assert Goal(**{**EXAMPLES[Goal], "theta": math.pi}).theta == math.pi
 
 
-def test_oversize_strings_are_rejected() -> None:
-    with pytest.raises(ValidationError, match="at most 256"):
-        GoalReply(**{**EXAMPLES[GoalReply], "reason": "x" * 257})
+def test_oversize_identifiers_are_rejected_and_reasons_cut() -> None:
+    """An identifier too long is an error; a reason too long (one quoting a bad payload, say) is cut, so building
+    a reply or a status from it can never fail."""
     with pytest.raises(ValidationError):
         DriveCommand(**{**EXAMPLES[DriveCommand], "vehicle": "a" * 64})
+    reply = GoalReply(**{**EXAMPLES[GoalReply], "reason": "x" * 5000})
+    assert len(reply.reason) == 256 and reply.reason.endswith("…")
+    assert decode(GoalReply, reply.to_json()) == reply
+
+
+@pytest.mark.parametrize("value", [1e200, -1e6, 100_001.0])
+def test_coordinates_beyond_any_site_are_rejected(value: float) -> None:
+    with pytest.raises(MessageRejected, match="invalid:x"):
+        decode(Pose2D, json.dumps({**EXAMPLES[Pose2D], "x": value}).encode())
+    with pytest.raises(MessageRejected, match="invalid:y"):
+        decode(Goal, json.dumps({**EXAMPLES[Goal], "y": value}).encode())
+
+
+def test_a_mission_step_and_a_goal_share_their_tolerances() -> None:
+    """A step valid as a mission step is valid as a goal (a mission can never crash the dispatcher mid-way)."""
+    step = MissionStep.model_json_schema()["properties"]
+    goal = Goal.model_json_schema()["properties"]
+    for name in ("tolerance_position", "tolerance_heading", "x", "y", "theta"):
+        assert {k: v for k, v in step[name].items() if k != "title"} == {
+            k: v for k, v in goal[name].items() if k != "title"
+        }, name
 
 
 @pytest.mark.parametrize("vehicle", ["Forklift", "-x", "", "a/b", "fork lift"])

@@ -1,9 +1,15 @@
 """Health counters of a service, turned into ``Health`` messages; rejected inputs are logged once per reason
-per second."""
+per second.
+
+Counter names may come from the bus (a rejected payload's field names end up in its reason), so every name is
+made a valid ``Name`` here and the number of distinct names is bounded: whatever a payload says, the service's
+``Health`` stays publishable and its memory bounded.
+"""
 
 from __future__ import annotations
 
 import logging
+import re
 import threading
 import time
 from collections import Counter
@@ -11,8 +17,25 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from schemas import Health, now_ns
+from schemas.common import MAX_NAME
+from schemas.messages import MAX_COUNTERS
 
 log = logging.getLogger(__name__)
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.:-]")
+OTHER = "other"
+"""Where counts go once ``MAX_COUNTERS`` distinct names are in use."""
+
+
+def counter_name(text: str) -> str:
+    """``text`` as a valid counter name: unsafe characters replaced by ``_``, cut to 64 characters."""
+    return _UNSAFE.sub("_", text[:MAX_NAME]) or "unnamed"
+
+
+def _bounded_add(counter: Counter[str], name: str, n: int) -> str:
+    if name not in counter and len(counter) >= MAX_COUNTERS - 1:
+        name = OTHER
+    counter[name] += n
+    return name
 
 
 @dataclass
@@ -33,8 +56,9 @@ class HealthTracker:
         self._started = self.clock()
 
     def count(self, name: str, n: int = 1) -> None:
+        name = counter_name(name)
         with self._lock:
-            self.counters[name[:64]] += n
+            _bounded_add(self.counters, name, n)
 
     def received(self) -> None:
         with self._lock:
@@ -46,10 +70,9 @@ class HealthTracker:
 
     def reject(self, reason: str, detail: str = "") -> None:
         """Count a refused input; log it at most once per reason per second."""
-        reason = reason[:64]
         now = self.clock()
         with self._lock:
-            self.rejected[reason] += 1
+            reason = _bounded_add(self.rejected, counter_name(reason), 1)
             last = self._last_logged.get(reason)
             if last is not None and now - last < 1.0:
                 return
@@ -61,7 +84,8 @@ class HealthTracker:
         """Swap in a fresh set of service counters (the recorder recomputes its totals)."""
         with self._lock:
             self.counters.clear()
-            self.counters.update({name[:64]: value for name, value in counters.items()})
+            for name, value in counters.items():
+                _bounded_add(self.counters, counter_name(name), value)
 
     def message(self) -> Health:
         with self._lock:
@@ -71,8 +95,8 @@ class HealthTracker:
                 vehicle=self.vehicle,
                 rx=self.rx,
                 tx=self.tx,
-                rejected=dict(self.rejected.most_common(64)),
+                rejected=dict(self.rejected.most_common(MAX_COUNTERS)),
                 overruns=self.overruns,
-                counters=dict(self.counters.most_common(64)),
+                counters=dict(self.counters.most_common(MAX_COUNTERS)),
                 uptime=max(0.0, self.clock() - self._started),
             )

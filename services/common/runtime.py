@@ -11,6 +11,7 @@ import logging
 import queue
 import signal
 import threading
+import time
 from collections.abc import Callable
 from types import FrameType, TracebackType
 from typing import Any, TypeVar
@@ -158,32 +159,37 @@ class ServiceRuntime:
 
         self._declared.append(self.session.declare_subscriber(expr, on_sample))
 
-    def serve_queries(self, key: str, handler: Callable[[bytes], bytes]) -> None:
-        """A queryable whose ``handler(payload) -> reply payload`` runs in a worker thread, so it may block
-        (forward a query, wait for a reply) without holding up Zenoh's own threads."""
-        pending: queue.Queue[Any] = queue.Queue(maxsize=256)
+    def serve_queries(self, key: str, handler: Callable[[bytes, float], bytes]) -> None:
+        """A queryable whose ``handler(payload, waited) -> reply payload`` runs in a worker thread, so it may block
+        (forward a query, wait for a reply) without holding up Zenoh's own threads. ``waited`` is how long the
+        query sat in the queue (this process's monotonic clock), part of its age."""
+        pending: queue.Queue[tuple[Any, float]] = queue.Queue(maxsize=256)
 
         def on_query(query: Any) -> None:
             try:
-                pending.put_nowait(query)
+                pending.put_nowait((query, time.monotonic()))
             except queue.Full:
                 self.health.reject("queries_overflow", key)
 
         def worker() -> None:
             while not self.stop_event.is_set():
                 try:
-                    query = pending.get(timeout=0.1)
+                    query, arrived = pending.get(timeout=0.1)
                 except queue.Empty:
                     continue
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 self.health.received()
                 try:
-                    reply = handler(payload)
+                    reply = handler(payload, time.monotonic() - arrived)
                 except Exception:
                     log.exception("%s: handler for %s failed", self.service, key)
                     self.health.reject("handler_error", key)
                     continue
-                query.reply(query.key_expr, reply)
+                try:
+                    query.reply(query.key_expr, reply)
+                except Exception as error:  # the querier gone, the session closing
+                    self.health.reject("reply_failed", str(error))
+                    continue
                 self.health.sent()
                 del query
 

@@ -12,13 +12,17 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from schemas import Goal, GoalReply, GoalStatus, Pose2D
+from schemas import EStop, Goal, GoalReply, GoalStatus, Pose2D
+from services.common.estop import EStopHolds, EStopResult
+from services.common.limits import PAPER_TRUCK, DriveLimits
 from services.controller.law import MODE_NAMES, Goal2D, LawState, initial_state, update, wrap_angle
 from services.controller.params import GAIN_SETS, ControlParams, Gains, Options, RobustOptions, gain_set
 from services.controller.robust_state import REASONS
 
 ControllerKind = Literal["hybrid", "global", "robust"]
 MODE_NAME = dict(enumerate(MODE_NAMES))
+MAX_QUEUED = 100
+"""Goals a controller queues at most (a bus-facing state: bounded)."""
 
 
 @dataclass(frozen=True)
@@ -29,13 +33,16 @@ class ControllerConfig:
     options: Options = field(default_factory=Options)
     robust: RobustOptions = field(default_factory=RobustOptions)
     workspace: tuple[float, float, float, float] = (-100.0, 100.0, -100.0, 100.0)
-    """x_min, x_max, y_min, y_max of reachable goals, m."""
+    """x_min, x_max, y_min, y_max of reachable goals, m (poses are plausible within it plus a margin)."""
+    limits: DriveLimits = PAPER_TRUCK
+    """The truck's limits: every command is clamped to them (as the plc clamps again)."""
     min_tolerance_position: float = 0.01
     """The NAV200 sees 8 mm: a goal asking for less cannot be confirmed."""
     min_tolerance_heading: float = 0.003
-    pose_timeout: float = 0.3
+    pose_timeout: float = 0.25
+    """s without a valid pose after which the command is zero."""
     abort_after: float = 2.0
-    """A goal is aborted when no valid pose has arrived for this long."""
+    """A goal is aborted when no valid pose has arrived for this long, or the plc has been silent or faulted."""
     success_dwell: float = 1.0
     goal_timeout: float = 300.0
     control_period: float = 0.1
@@ -62,6 +69,8 @@ class ControllerConfig:
             gains = replace(base, **gains)
         else:
             raise ValueError(f"gains must be a set name ({', '.join(GAIN_SETS)}) or an object")
+        if "limits" in data:
+            data["limits"] = DriveLimits(**data["limits"])
         options = Options(**data.pop("options", {}))
         robust = RobustOptions(**data.pop("robust", {}))
         if "workspace" in data:
@@ -136,11 +145,15 @@ class GoalTracker:
     queue: deque[tuple[Goal, int]] = field(default_factory=deque)
     active: ActiveGoal | None = None
     held_delta: float = 0.0
-    estop: bool = False
+    estop: EStopHolds = field(default_factory=EStopHolds)
     last_mode: str = "stopped"
     last_pose: Pose2D | None = None
 
     # -- requests ------------------------------------------------------------------------------------------------
+    def active_goal_id(self) -> str | None:
+        """The goal being driven (not one already reached and holding), or ``None``."""
+        return self.active.goal.goal_id if self.active is not None and not self.active.succeeded else None
+
     def busy_ids(self) -> set[str]:
         ids = {g.goal_id for g, _ in self.queue}
         if self.active is not None and not self.active.succeeded:
@@ -148,9 +161,12 @@ class GoalTracker:
         return ids
 
     def submit(self, goal: Goal, now: int) -> tuple[GoalReply, list[GoalStatus]]:
-        if self.estop:
-            return GoalReply(stamp=now, goal_id=goal.goal_id, accepted=False, reason="e-stop engaged"), []
+        if self.estop.engaged:
+            held = f"e-stop held by {', '.join(self.estop.names())}"
+            return GoalReply(stamp=now, goal_id=goal.goal_id, accepted=False, reason=held), []
         reason = validate_goal(goal, self.config, self.busy_ids())
+        if reason is None and goal.queue == "enqueue" and len(self.queue) >= MAX_QUEUED:
+            reason = f"{MAX_QUEUED} goals queued already"
         if reason is not None:
             return GoalReply(stamp=now, goal_id=goal.goal_id, accepted=False, reason=reason), []
         statuses = [self._status(goal, "accepted", now, accepted_at=now)]
@@ -183,11 +199,17 @@ class GoalTracker:
                 return GoalReply(stamp=now, goal_id=goal_id, accepted=True, reason=reason), [status]
         return GoalReply(stamp=now, goal_id=goal_id, accepted=False, reason=f"no goal {goal_id!r}"), []
 
-    def set_estop(self, engaged: bool, source: str, now: int) -> list[GoalStatus]:
-        was, self.estop = self.estop, engaged
-        if engaged and not was:
-            return self._cancel_all(f"e-stop engaged by {source}", now, state="aborted")
-        return []
+    def apply_estop(self, message: EStop, clock: float, now: int) -> tuple[EStopResult, list[GoalStatus]]:
+        """One e-stop message against the holds (``clock``: monotonic s); the first hold aborts every goal."""
+        result = self.estop.apply(message, clock, now)
+        if result.outcome == "engaged":
+            return result, self._cancel_all(f"e-stop engaged by {message.source}", now, state="aborted")
+        return result, []
+
+    def abort(self, reason: str, now: int) -> list[GoalStatus]:
+        """Abort the active goal and every queued one (the truck cannot be trusted to drive: bad poses, a plc
+        fault)."""
+        return self._cancel_all(reason, now, state="aborted")
 
     # -- poses -----------------------------------------------------------------------------------------------
     def on_pose(
@@ -195,7 +217,7 @@ class GoalTracker:
     ) -> tuple[Output, list[GoalStatus]]:
         """The command for this pose; ``odometry`` (wheel speed, steering angle) feeds the robust pose filter."""
         self.last_pose = pose
-        if self.estop:
+        if self.estop.engaged:
             return self._hold("stopped", "e-stop engaged"), []
         active = self.active
         if active is None or active.succeeded:

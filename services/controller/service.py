@@ -1,11 +1,16 @@
-"""The controller service: runs the control law on every pose, publishes ``cmd`` and ``state``, serves the goal
-and cancel queryables and publishes ``goal/status``. A missing or stale pose means a zero command at once and,
-after a grace period, the goal aborted with the reason.
+"""The controller service: runs the control law on every plausible pose, publishes ``cmd`` and ``state``, serves
+the goal and cancel queryables and publishes ``goal/status``.
+
+A missing, stale or implausible pose means a zero command at once and, after a grace period (or a run of
+implausible ones), the goal aborted with the reason; so does a plc that falls silent or reports a fault. Its
+commands carry a random *epoch* drawn at start (``DriveCommand``): the plc takes a new epoch only while it holds
+the truck at zero, so a restarted controller drives again on its next goal.
 """
 
 from __future__ import annotations
 
 import logging
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -29,16 +34,34 @@ from schemas import (
     now_ns,
 )
 from schemas.keys import CMD, ESTOP, FEEDBACK, GOAL, GOAL_CANCEL, GOAL_STATUS, PARAMS, POSE, STATE
+from services.common.limits import DriveLimits
+from services.common.requests import request_age_refusal
 from services.common.runtime import ServiceRuntime
 from services.controller.goals import ControllerConfig, GoalTracker, Output
+from services.controller.plausibility import PlausibilityLimits, PoseCheck
+from services.controller.plc_watch import PlcWatch
 
 log = logging.getLogger(__name__)
 WATCH_PERIOD = 0.05
 PARAMS_PERIOD = 10.0
+MODES = ("global", "local", "settled", "staging", "stopped")
 
 
-def _clip(value: float, limit: float) -> float:
-    return max(-limit, min(limit, value))
+def command_limits(config: ControllerConfig) -> DriveLimits:
+    """The truck's limits, tightened to the law's own where the gains ask for less."""
+    gains = config.gains
+    return DriveLimits(min(gains.v_max, config.limits.v_max), min(gains.delta_max, config.limits.delta_max))
+
+
+def plausibility_limits(config: ControllerConfig) -> PlausibilityLimits:
+    import math
+
+    lim = config.limits
+    return PlausibilityLimits(
+        speed=lim.v_max,
+        yaw_rate=lim.v_max * math.sin(lim.delta_max) / config.gains.l,
+        workspace=config.workspace,
+    )
 
 
 def controller_params(config: ControllerConfig, now: int) -> ControllerParams:
@@ -59,7 +82,13 @@ class ControllerService:
         self.runtime = runtime
         self.clock = clock
         self.tracker = GoalTracker(config)
+        self.epoch = secrets.randbits(62) + 1
         self.seq = 0
+        self.limits = command_limits(config)
+        self.pose_check = PoseCheck(plausibility_limits(config))
+        self.plc = PlcWatch(self.epoch, silent_after=config.abort_after, fault_after=config.abort_after)
+        self.notice: str | None = f"command epoch {self.epoch} opened (controller started)"
+        """Said once in the next state's reason: what an operator must know (a new epoch, a foreign one)."""
         self.last_pose_time = clock()
         self.last_pose_stamp = 0
         self.stale_sent = False
@@ -89,7 +118,7 @@ class ControllerService:
         )
         self.publish_params()
         last_params = self.clock()
-        while not rt.stop_event.wait(WATCH_PERIOD):
+        while not rt.stop_event.wait(self._until_due()):
             self.watch()
             if self.clock() - last_params >= PARAMS_PERIOD:
                 self.publish_params()
@@ -107,8 +136,13 @@ class ControllerService:
         if age > self.config.pose_timeout:
             self.runtime.health.reject("stale_pose", f"{age:.3f} s old")
             return
+        clock = self.clock()
         with self._lock:
-            self.last_pose_time = self.clock()
+            reason = self.pose_check.check(message.x, message.y, message.theta, message.stamp, clock, now)
+            if reason is not None:
+                self._implausible(reason, message, now)
+                return
+            self.last_pose_time = clock
             self.last_pose_stamp = message.stamp
             self.stale_sent = False
             odometry = None
@@ -117,16 +151,46 @@ class ControllerService:
             out, statuses = self.tracker.on_pose(message, now, odometry)
             self._emit(out, statuses, now)
 
+    def _implausible(self, reason: str, pose: Pose2D, now: int) -> None:
+        """A pose the truck cannot be at: dropped and counted; a run of them stops the truck and aborts the goal."""
+        self.runtime.health.reject(reason, f"({pose.x:.3f}, {pose.y:.3f}, {pose.theta:.3f}) refused")
+        if not self.pose_check.run_reached:
+            return
+        run = self.pose_check.run
+        self.pose_check.restart()
+        self.runtime.health.count("implausible_runs")
+        text = f"{run} implausible poses in a row ({reason})"
+        log.warning("%s: %s: stopping", self.config.vehicle, text)
+        self._emit(self.tracker.zero(text), self.tracker.abort(text, now), now)
+
     def on_feedback(self, message: Message, key: str) -> None:
         assert isinstance(message, ActuatorFeedback)
-        if message.vehicle == self.config.vehicle:
-            with self._lock:
-                self.odometry = (message.v, message.delta, message.stamp)
+        if message.vehicle != self.config.vehicle:
+            self.runtime.health.reject("wrong_vehicle", key)
+            return
+        with self._lock:
+            self.odometry = (message.v, message.delta, message.stamp)
+            notice = self.plc.on_feedback(message, self.clock())
+            if notice is not None:
+                self.notice = notice
+                self.runtime.health.count("plc_foreign_epoch")
+                log.warning("%s: %s", self.config.vehicle, notice)
+
+    def _until_due(self) -> float:
+        """Seconds to the next watch: the moment the last pose goes stale, at most ``WATCH_PERIOD``."""
+        with self._lock:
+            due = self.last_pose_time + self.config.pose_timeout - self.clock()
+        return max(0.002, min(WATCH_PERIOD, due + 0.001)) if not self.stale_sent else WATCH_PERIOD
 
     def watch(self) -> None:
-        """Zero command at once when poses stop; abort the goal after the grace period."""
+        """Zero command at once when poses stop; abort the goal after the grace period, or when the plc cannot
+        drive it."""
         with self._lock:
-            silent = self.clock() - self.last_pose_time
+            clock = self.clock()
+            if (verdict := self.plc.verdict(clock)) is not None and self.tracker.active_goal_id() is not None:
+                log.warning("%s: %s: aborting the goal", self.config.vehicle, verdict)
+                self._emit(self.tracker.zero(verdict), self.tracker.abort(verdict, now_ns()), now_ns())
+            silent = clock - self.last_pose_time
             if silent <= self.config.pose_timeout:
                 return
             now = now_ns()
@@ -143,11 +207,18 @@ class ControllerService:
     def on_estop(self, message: Message, key: str) -> None:
         assert isinstance(message, EStop)
         if message.vehicle != self.config.vehicle:
+            self.runtime.health.reject("wrong_vehicle", key)
             return
         with self._lock:
-            statuses = self.tracker.set_estop(message.engaged, message.source, now_ns())
-            if statuses or message.engaged:
-                self._emit(self.tracker.zero("e-stop engaged"), statuses, now_ns())
+            now = now_ns()
+            result, statuses = self.tracker.apply_estop(message, self.clock(), now)
+            if result.outcome == "refused":
+                self.runtime.health.reject(result.reason, result.detail)
+                return
+            if self.tracker.estop.engaged:
+                self._emit(self.tracker.zero(f"e-stop held by {', '.join(self.tracker.estop.names())}"), statuses, now)
+            elif result.changed:
+                log.warning("%s: e-stop released by %s", self.config.vehicle, message.source)
 
     def on_goal_query(self, query: Any) -> None:
         reply = self._answer(query, Goal, self._submit)
@@ -166,6 +237,11 @@ class ControllerService:
         except MessageRejected as error:
             self.runtime.health.reject(error.reason, error.detail)
             return GoalReply(stamp=now, goal_id="invalid", accepted=False, reason=f"malformed request: {error.detail}")
+        refusal = request_age_refusal(message, now)
+        if refusal is not None:
+            self.runtime.health.reject("stale_request", refusal)
+            goal_id = getattr(message, "goal_id", None) or "stale"
+            return GoalReply(stamp=now, goal_id=goal_id, accepted=False, reason=refusal)
         return handle(message, now)
 
     def _submit(self, goal: Goal, now: int) -> GoalReply:
@@ -192,19 +268,22 @@ class ControllerService:
             self._publish_statuses(statuses)
             if reply.accepted:
                 self._emit(self.tracker.zero("canceled"), [], now)
+        if not reply.accepted:
+            self.runtime.health.reject("cancel_refused", reply.reason)
         return reply
 
     # -- output ----------------------------------------------------------------------------------------------
     def _emit(self, out: Output, statuses: list[GoalStatus], now: int) -> None:
-        gains = self.config.gains
         self.seq += 1
-        mode = out.mode if out.mode in ("global", "local", "settled", "staging", "stopped") else "stopped"
+        mode = out.mode if out.mode in MODES else "stopped"
+        v, delta, _ = self.limits.clamp(out.v, out.delta)
         cmd = DriveCommand(
             stamp=now,
             vehicle=self.config.vehicle,
+            epoch=self.epoch,
             seq=self.seq,
-            v=_clip(out.v, gains.v_max),
-            delta=_clip(out.delta, gains.delta_max),
+            v=v,
+            delta=delta,
             mode=mode,
             pose_stamp=self.last_pose_stamp,
         )
@@ -222,8 +301,11 @@ class ControllerService:
             delta=cmd.delta,
             mode=cmd.mode,
             goal_id=out.goal_id,
-            reason=out.reason,
+            reason=out.reason or self.notice or "",
+            epoch=self.epoch,
         )
+        if not out.reason:
+            self.notice = None
         self.runtime.publish(STATE, state)
         self._publish_statuses(statuses)
 

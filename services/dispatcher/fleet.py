@@ -7,10 +7,17 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+from pydantic import ValidationError
+
 from schemas import Goal, Mission, VehicleStatus
 
 ONBOARD = ("localisation", "controller", "plc")
 TERMINAL = ("succeeded", "aborted", "canceled")
+MAX_VEHICLES = 1000
+"""Trucks the dispatcher tracks at most (every one it knows of is in a ``FleetStatus``)."""
+MAX_QUEUED = 100
+"""Goals queued per truck at most."""
+MAX_SERVICES = 16
 
 
 @dataclass
@@ -22,6 +29,26 @@ class MissionRun:
 
     def goal_id(self, step: int | None = None) -> str:
         return f"{self.mission.mission_id}.{self.step if step is None else step}"[:64]
+
+    def goal(self, vehicle: str, stamp: int, max_age: float, step: int | None = None) -> Goal:
+        """The goal of one step (the current one by default). Steps and goals share their constraints, so
+        this holds for every step of a valid mission; ``ValueError`` says which step if it ever does not."""
+        index = self.step if step is None else step
+        s = self.mission.steps[index]
+        try:
+            return Goal(
+                stamp=stamp,
+                goal_id=self.goal_id(index),
+                vehicle=vehicle,
+                x=s.x,
+                y=s.y,
+                theta=s.theta,
+                tolerance_position=s.tolerance_position,
+                tolerance_heading=s.tolerance_heading,
+                max_age=max_age,
+            )
+        except ValidationError as error:
+            raise ValueError(f"step {index} is not a valid goal: {error.errors()[0]['msg']}") from error
 
 
 @dataclass
@@ -36,6 +63,7 @@ class VehicleInfo:
     error_position: float | None = None
     error_heading: float | None = None
     last_fault: str = ""
+    estop_holds: list[str] = field(default_factory=list)
     queue: deque[Goal] = field(default_factory=deque)
     mission: MissionRun | None = None
 
@@ -54,12 +82,13 @@ class VehicleInfo:
             services=sorted(self.services),
             pose=list(self.pose) if self.pose else None,
             pose_age=None if self.pose is None else max(0.0, now - self.pose_time),
-            mode=self.mode[:256],
+            mode=self.mode,
             goal_id=self.goal_id,
             goal_state=self.goal_state,
             error_position=self.error_position,
             error_heading=self.error_heading,
-            last_fault=self.last_fault[:256],
+            last_fault=self.last_fault,
+            estop_holds=self.estop_holds,
             queued=len(self.queue),
             mission_id=self.mission.mission.mission_id if self.mission else None,
             idle=self.idle,
@@ -71,13 +100,22 @@ class FleetState:
     vehicles: dict[str, VehicleInfo] = field(default_factory=dict)
 
     def get(self, vehicle: str) -> VehicleInfo:
-        if vehicle not in self.vehicles:
-            self.vehicles[vehicle] = VehicleInfo(vehicle)
+        """A vehicle the dispatcher knows (``KeyError`` for one it does not: only liveliness adds vehicles)."""
         return self.vehicles[vehicle]
 
-    def on_alive(self, vehicle: str, service: str, alive: bool) -> bool:
-        """Record a liveliness change; True when the vehicle just went offline."""
-        info = self.get(vehicle)
+    def known(self, vehicle: str) -> VehicleInfo | None:
+        return self.vehicles.get(vehicle)
+
+    def on_alive(self, vehicle: str, service: str, alive: bool) -> bool | None:
+        """Record a liveliness change; True when the vehicle just went offline, None when it was refused (one
+        vehicle or service more than the bounds)."""
+        info = self.vehicles.get(vehicle)
+        if info is None:
+            if not alive or len(self.vehicles) >= MAX_VEHICLES:
+                return None if alive else False
+            info = self.vehicles[vehicle] = VehicleInfo(vehicle)
+        if alive and service not in info.services and len(info.services) >= MAX_SERVICES:
+            return None
         was = info.online
         (info.services.add if alive else info.services.discard)(service)
         return was and not info.online

@@ -1,138 +1,110 @@
-"""What the PLC is allowed to obey: command checks, e-stop latching and the enable sequence, as pure logic."""
+"""What the PLC is allowed to obey, as pure logic: the command gate (freshness, order, epochs, limits) and the
+cadence of the plc loop. The enable sequence is in ``sequencer``; e-stop holds in ``services.common.estop``."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-from schemas import DriveCommand, EStop
+from schemas import DriveCommand
+from services.common.limits import PAPER_TRUCK, DriveLimits
 
-LATCHED_FAULTS = ("watchdog_tripped", "estop", "drive_fault", "steer_fault")
+GateReason = str
+"""A refusal's counter name: ``wrong_vehicle``, ``future_stamp``, ``stale``, ``out_of_sequence``,
+``sequence_jump``, ``epoch_busy``."""
+
+
+@dataclass(frozen=True)
+class HeldCommand:
+    command: DriveCommand
+    v: float
+    delta: float
+    """The command's speed and steering within the truck's limits."""
+    received: float
+    """The plc's monotonic time of arrival, s."""
+    expires: float
+    """Monotonic time after which it is no longer obeyed, s."""
 
 
 @dataclass
 class CommandGate:
-    """Accepts drive commands and turns the latest one into setpoints, or into zero with the reason."""
+    """Accepts drive commands and turns the latest one into setpoints, or into zero with the reason.
 
-    vehicle: str
-    timeout_ns: int = 300_000_000
-    last_seq: int = -1
-    command: DriveCommand | None = None
-
-    def accept(self, command: DriveCommand, now_ns: int) -> str | None:
-        """``None`` if accepted, else the rejection reason (the command is not obeyed)."""
-        if command.vehicle != self.vehicle:
-            return "wrong_vehicle"
-        if command.seq <= self.last_seq:
-            return "out_of_sequence"
-        if now_ns - command.stamp > self.timeout_ns:
-            return "stale"
-        self.last_seq = command.seq
-        self.command = command
-        return None
-
-    def setpoints(self, now_ns: int) -> tuple[float, float, str]:
-        """(speed, steer, reason): the current command while fresh, else zero speed with the steering held."""
-        if self.command is None:
-            return 0.0, 0.0, "no_command"
-        if now_ns - self.command.stamp > self.timeout_ns:
-            return 0.0, self.command.delta, "command_timeout"
-        return self.command.v, self.command.delta, "ok"
-
-
-@dataclass
-class EStopState:
-    """E-stop from any number of sources: engaged while any source holds it."""
-
-    engaged_by: set[str] = field(default_factory=set)
-    release_pending: bool = False
-
-    def update(self, message: EStop) -> None:
-        was = bool(self.engaged_by)
-        if message.engaged:
-            self.engaged_by.add(message.source)
-        else:
-            self.engaged_by.discard(message.source)
-        if was and not self.engaged_by:
-            self.release_pending = True
-
-    @property
-    def engaged(self) -> bool:
-        return bool(self.engaged_by)
-
-
-@dataclass
-class EnableSequencer:
-    """The control word over time, confirmed against the PLC's status.
-
-    A latched PLC fault is reset only on request (an e-stop release): ``fault_reset`` is held high until the status
-    shows the fault gone (at least ``pulse`` seconds, so a PLC scanning slower than this service cannot miss it);
-    then ``enable`` is held low for ``pulse`` and raised. If a PLC that reports its enabled state does not report
-    it within ``confirm_timeout`` (it missed the edge), the edge is made again. A PLC that starts clean gets the
-    same sequence.
+    Freshness is judged by this service's own monotonic clock: a command acts for at most ``timeout`` after
+    it arrived (less if its stamp says it was already old), whatever its stamp claims. A stamp further than
+    ``max_skew`` in the future, or older than ``timeout``, is refused. ``seq`` orders commands within one
+    *epoch* (one controller's run); a command of another epoch is taken only while the truck is held at zero
+    (no command, an expired one, or a zero one), so a controller restart drives again once its old commands
+    are void and a stranger's command cannot take over a moving truck. Within an epoch a jump of more than
+    ``max_gap`` while a command is in force is refused (a forged ``seq`` of 2⁶³−1 would otherwise void every
+    later legitimate command); once the held command has expired the sequence may start again.
     """
 
-    pulse: float = 0.06
-    confirm_timeout: float = 0.5
-    reset_timeout: float = 1.0
-    phase: str = "start"
-    """start → settle → enable; latched → (reset requested) reset → settle → enable."""
-    since: float = 0.0
-    retries: int = 0
-    """Edges made again because the PLC did not confirm the enable, and resets it did not take."""
-    echoes_enabled: bool = False
-    """The PLC has reported itself enabled at least once: only then is a missing confirmation a missed edge
-    (a PLC whose map has no meaningful ``enabled`` bit is never second-guessed)."""
+    vehicle: str
+    timeout: float = 0.25
+    max_skew: float = 0.1
+    max_gap: int = 100
+    limits: DriveLimits = PAPER_TRUCK
+    held: HeldCommand | None = None
+    epoch: int | None = None
+    last_seq: int = -1
+    epoch_changes: int = 0
+    resyncs: int = 0
+    clamped: int = 0
 
-    def _enter(self, phase: str, now: float) -> None:
-        self.phase, self.since = phase, now
+    def accept(self, command: DriveCommand, now: float, wall_ns: int) -> GateReason | None:
+        """``None`` if accepted, else the refusal's reason. ``now``: monotonic s; ``wall_ns``: wall clock, ns."""
+        if command.vehicle != self.vehicle:
+            return "wrong_vehicle"
+        age = (wall_ns - command.stamp) / 1e9
+        if age < -self.max_skew:
+            return "future_stamp"
+        if age > self.timeout:
+            return "stale"
+        in_force = self.held is not None and now <= self.held.expires
+        if command.epoch == self.epoch:
+            if command.seq <= self.last_seq:
+                if in_force:
+                    return "out_of_sequence"
+                self.resyncs += 1  # the held command has expired: the epoch's sequence starts again
+            elif in_force and command.seq > self.last_seq + self.max_gap:
+                return "sequence_jump"
+        else:
+            at_rest = self.held is None or not in_force or self.held.v == 0.0
+            if not at_rest:
+                return "epoch_busy"
+            if self.epoch is not None:
+                self.epoch_changes += 1
+            self.epoch = command.epoch
+        v, delta, limited = self.limits.clamp(command.v, command.delta)
+        self.clamped += limited
+        self.last_seq = command.seq
+        life = self.timeout - max(0.0, age)
+        self.held = HeldCommand(command, v, delta, now, now + life)
+        return None
 
-    def control(
-        self, status: dict[str, bool] | None, estop: bool, reset_requested: bool, now: float
-    ) -> tuple[bool, bool]:
-        """(enable, fault_reset) for this cycle, given the PLC's last status and the time ``now`` in seconds."""
-        latched = status is not None and any(status.get(name, False) for name in LATCHED_FAULTS)
-        if status is not None and status.get("enabled", False):
-            self.echoes_enabled = True
-        held = now - self.since
-        if estop:
-            self._enter("latched", now)
-            return False, False
-        if self.phase == "start":
-            if status is not None:
-                self._enter("latched" if latched else "settle", now)
-            return False, False
-        if self.phase == "latched":
-            if not latched:
-                self._enter("settle", now)
-            elif reset_requested:
-                self._enter("reset", now)
-                return False, True
-            return False, False
-        if self.phase == "reset":
-            if held >= self.pulse and not latched:
-                self._enter("settle", now)
-                return False, False
-            if held > self.reset_timeout:
-                self.retries += 1
-                self._enter("latched", now)  # the PLC kept its fault (its cause persists); a pending request retries
-                return False, False
-            return False, True
-        if self.phase == "settle":
-            if held >= self.pulse:
-                self._enter("enable", now)
-                return True, False
-            return False, False
-        # enable
-        if latched:
-            self._enter("latched", now)
-            return False, False
-        if status is None or status.get("enabled", False) or not self.echoes_enabled:
-            self.since = now  # confirmed (or a PLC that does not echo it): keep it so
-        elif held > self.confirm_timeout:
-            self.retries += 1
-            self._enter("settle", now)
-            return False, False
-        return True, False
+    def clear(self) -> None:
+        """Void the held command (an e-stop release): only a command that arrives after this may act."""
+        if self.held is not None:
+            self.held = HeldCommand(self.held.command, 0.0, self.held.delta, self.held.received, -1.0)
+
+    @property
+    def expires(self) -> float | None:
+        """When the held command stops being obeyed (monotonic s), or ``None``."""
+        return None if self.held is None or self.held.expires < 0 else self.held.expires
+
+    @property
+    def received(self) -> float | None:
+        """When the held command arrived (monotonic s), or ``None``."""
+        return None if self.held is None or self.held.expires < 0 else self.held.received
+
+    def setpoints(self, now: float) -> tuple[float, float, str]:
+        """(speed, steer, reason): the held command while in force, else zero speed with the steering held."""
+        held = self.held
+        if held is None:
+            return 0.0, 0.0, "no_command"
+        if now > held.expires:
+            return 0.0, held.delta, "command_timeout"
+        return held.v, held.delta, "command"
 
 
 @dataclass

@@ -65,7 +65,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--vehicle", required=True, action="append", help="vehicle id (repeat, each with its --port)")
     add_link_arguments(parser)
     parser.add_argument("--rate", type=float, default=20.0, help="cycles per second (default 20)")
-    parser.add_argument("--command-timeout", type=float, default=0.3, help="oldest command obeyed, s")
+    parser.add_argument(
+        "--command-timeout", type=float, default=0.25, help="s a command is obeyed after it arrives (default 0.25)"
+    )
     parser.add_argument("--log-level", default="INFO")
     add_zenoh_arguments(parser)
     return parser

@@ -13,6 +13,8 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
+from services.common.limits import PAPER_TRUCK
+
 Table = Literal["holding", "input"]
 RegisterType = Literal["u16", "i16", "i32"]
 WIDTH = {"u16": 1, "i16": 1, "i32": 2}
@@ -236,8 +238,8 @@ DEFAULT_MAP = RegisterMap(
     registers=_registers(
         # name, table, address, type, scale, unit, limit
         ("control", "holding", 0, "u16"),
-        ("speed_setpoint", "holding", 1, "i16", 1000.0, "mm/s", 1.5),
-        ("steer_setpoint", "holding", 2, "i16", 1000.0, "mrad", 1.48),
+        ("speed_setpoint", "holding", 1, "i16", 1000.0, "mm/s", PAPER_TRUCK.v_max),
+        ("steer_setpoint", "holding", 2, "i16", 1000.0, "mrad", PAPER_TRUCK.delta_max),
         ("heartbeat", "holding", 3, "u16"),
         ("status", "input", 0, "u16"),
         ("speed", "input", 1, "i16", 1000.0, "mm/s"),
@@ -257,7 +259,8 @@ DEFAULT_MAP = RegisterMap(
         for bit, name in enumerate(names)
     ),
 )
-"""DESIGN §4, plus status bit 6 ``setpoint_limited`` (a setpoint beyond the PLC's limits was clamped)."""
+"""The default layout (``docs/plc.md``), plus status bit 6 ``setpoint_limited`` (a setpoint beyond the PLC's limits
+was clamped). The setpoint limits are the paper truck's: the map never admits more than the truck may do."""
 
 
 def load_map(path: Path) -> RegisterMap:

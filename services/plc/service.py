@@ -1,9 +1,12 @@
 """The actuation service: obeys fresh, in-sequence drive commands for its own vehicle, writes setpoints and the
-heartbeat to the PLC every cycle (and at once on a new command), and publishes ``ActuatorFeedback``. A periodic
-exchange that would hold the link when the next command is expected waits for it (``CommandCadence``).
+heartbeat to the PLC every cycle (and at once on a new command, and at the moment a command expires), and
+publishes ``ActuatorFeedback``. A periodic exchange that would hold the link when the next command is expected
+waits for it (``CommandCadence``).
 
-Anything it cannot trust becomes zero speed: a stale, out-of-sequence or foreign command, an engaged e-stop, a
-lost link. The PLC's own watchdog stops the truck when this service stops writing.
+Anything it cannot trust becomes zero speed: a command the gate refuses (stale, from the future, out of
+sequence, another epoch's, another truck's), an engaged e-stop hold, a failed exchange, a lost link, a stall of
+this service. After any of those the drive is enabled again only by an edge a fresh command asks for. The PLC's
+own watchdog stops the truck when this service stops writing.
 """
 
 from __future__ import annotations
@@ -17,11 +20,15 @@ from dataclasses import dataclass
 
 from schemas import ActuatorFeedback, DriveCommand, EStop, Message, StatusBits, now_ns
 from schemas.keys import CMD, ESTOP, FEEDBACK
+from schemas.messages import SetpointReason
+from services.common.estop import EStopHolds
+from services.common.limits import PAPER_TRUCK, DriveLimits
 from services.common.runtime import ServiceRuntime
 from services.common.timer import LoopTimer
-from services.plc.gate import CommandCadence, CommandGate, EnableSequencer, EStopState
+from services.plc.gate import CommandCadence, CommandGate
 from services.plc.link import PlcError, PlcLink, PlcLinkConfig, PlcPortError
 from services.plc.registers import Feedback, Setpoints
+from services.plc.sequencer import EnableSequencer
 
 log = logging.getLogger(__name__)
 STATUS_FIELDS = ("ready", "enabled", "watchdog_tripped", "estop", "drive_fault", "steer_fault")
@@ -32,7 +39,11 @@ class PlcServiceConfig:
     vehicle: str
     link: PlcLinkConfig
     rate: float = 20.0
-    command_timeout: float = 0.3
+    command_timeout: float = 0.25
+    limits: DriveLimits = PAPER_TRUCK
+    stall_limit: float = 0.2
+    """s without a good exchange after which the drive needs a fresh enable edge (the PLC's watchdog may have
+    tripped, and a PLC that does not latch would resume on its own)."""
     backoff_initial: float = 0.1
     backoff_max: float = 1.0
 
@@ -51,9 +62,12 @@ class ActuationService:
         self.runtime = runtime
         self.clock = clock
         self.link = PlcLink(config.link)
-        self.gate = CommandGate(config.vehicle, timeout_ns=round(config.command_timeout * 1e9))
-        self.estop = EStopState()
+        self.gate = CommandGate(config.vehicle, timeout=config.command_timeout, limits=config.limits)
+        self.estop = EStopHolds()
+        self.release_pending = False
+        """An e-stop release not yet acted on (the PLC's latched e-stop is reset, then a fresh command enables)."""
         self.sequencer = EnableSequencer()
+        self.last_good_exchange: float | None = None
         self.cadence = CommandCadence()
         self.exchange_time = 0.0
         """The last exchange's duration, s (how long a periodic exchange holds the link)."""
@@ -67,13 +81,18 @@ class ActuationService:
     # -- bus callbacks (never block) -----------------------------------------------------------------------------
     def on_command(self, message: Message, key: str) -> None:
         assert isinstance(message, DriveCommand)
+        now = self.clock()
         with self._lock:
-            reason = self.gate.accept(message, now_ns())
+            epoch = self.gate.epoch
+            reason = self.gate.accept(message, now, now_ns())
             if reason is None:
-                self.cadence.arrived(self.clock())
+                self.cadence.arrived(now)
         if reason is not None:
-            self.runtime.health.reject(reason, f"{key} seq {message.seq}")
+            self.runtime.health.reject(reason, f"{key} epoch {message.epoch} seq {message.seq}")
             return
+        if message.epoch != epoch:
+            self.runtime.health.count("epoch_changes")
+            log.info("%s: obeying command epoch %d (was %s)", self.config.vehicle, message.epoch, epoch)
         self.wake.set()
 
     def on_estop(self, message: Message, key: str) -> None:
@@ -82,13 +101,18 @@ class ActuationService:
             self.runtime.health.reject("wrong_vehicle", key)
             return
         with self._lock:
-            before = self.estop.engaged
-            self.estop.update(message)
-            changed = before != self.estop.engaged
-        if changed:
-            log.warning(
-                "%s: e-stop %s by %s", self.config.vehicle, "engaged" if message.engaged else "released", message.source
-            )
+            result = self.estop.apply(message, self.clock(), now_ns())
+            if result.outcome == "released":
+                self.gate.clear()  # nothing commanded before the release acts after it
+                self.release_pending = True
+            holds = self.estop.names()
+        if result.outcome == "refused":
+            self.runtime.health.reject(result.reason, result.detail)
+            return
+        if result.changed:
+            state = "engaged" if message.engaged else "released"
+            self.runtime.health.count(f"estop_{state}")
+            log.warning("%s: e-stop %s by %s (holds: %s)", self.config.vehicle, state, message.source, holds or "none")
             self.wake.set()
 
     # -- the loop --------------------------------------------------------------------------------------------
@@ -102,9 +126,17 @@ class ActuationService:
                 self.cycle()
                 with self._lock:
                     start = self.cadence.hold_until(timer.deadline, self.exchange_time)
-                remaining = start - self.clock()
+                    expires = self.gate.expires
+                now = self.clock()
+                at_expiry = expires is not None and now < expires < start
+                wake_at = expires + 0.001 if at_expiry and expires is not None else start
+                remaining = wake_at - now
                 if remaining <= 0 or not self.wake.wait(remaining):
-                    if start > timer.deadline:
+                    if at_expiry:
+                        # The held command has just expired: write zero now, not at the next tick.
+                        self.runtime.health.count("expiry_cycles")
+                        timer.start()
+                    elif start > timer.deadline:
                         # Held for a command that did not come: the periodic cycle now, the grid from here.
                         self.runtime.health.count("periodic_held")
                         timer.start()
@@ -120,35 +152,48 @@ class ActuationService:
         finally:
             self._shutdown()
 
-    def setpoints(self) -> Setpoints:
-        """This cycle's control word and setpoints (zero unless a fresh command may be obeyed)."""
+    def setpoints(self) -> tuple[Setpoints, SetpointReason]:
+        """This cycle's control word and setpoints (zero unless a fresh command may be obeyed), and why."""
+        now = self.clock()
         with self._lock:
+            if (
+                self.last_good_exchange is not None
+                and now - self.last_good_exchange > self.config.stall_limit
+                and self.sequencer.enabled
+            ):
+                self.sequencer.disarm(now, f"no exchange for {now - self.last_good_exchange:.2f} s")
+                self.runtime.health.count("stall_disarms")
             estop = self.estop.engaged
-            reset = self.estop.release_pending
-            speed, steer, reason = self.gate.setpoints(now_ns())
+            speed, steer, gate_reason = self.gate.setpoints(now)
             status = self.last_feedback.status if self.last_feedback else None
             retries = self.sequencer.retries
-            enable, fault_reset = self.sequencer.control(status, estop, reset, self.clock())
+            enable, fault_reset = self.sequencer.control(status, estop, self.release_pending, self.gate.received, now)
             if self.sequencer.retries > retries:
                 self.runtime.health.count("enable_retries")
             if enable and not estop:
                 # Only now has the release been acted on: the PLC reported no latched fault and gets its edge.
                 # (Cleared earlier, a stale status could send the sequencer back to "latched" with no request.)
-                self.estop.release_pending = False
-        if estop or not enable:
+                self.release_pending = False
+            phase = self.sequencer.phase
+        reason: SetpointReason = gate_reason  # type: ignore[assignment]
+        if estop:
+            reason = "estop"
+        elif not enable:
+            reason = "awaiting_command" if phase in ("start", "standby") else "disabled"
+        if reason != "command":
             speed = 0.0
-        if reason != "ok":
             self.runtime.health.count(f"zero:{reason}")
         self.heartbeat = (self.heartbeat + 1) % 65536
-        return Setpoints(
+        setpoints = Setpoints(
             enable=enable, fault_reset=fault_reset, estop=estop, speed=speed, steer=steer, heartbeat=self.heartbeat
         )
+        return setpoints, reason
 
     def cycle(self) -> Feedback | None:
         health = self.runtime.health
         if not self._ensure_open():
             return None
-        setpoints = self.setpoints()
+        setpoints, reason = self.setpoints()
         begin = self.clock()
         try:
             feedback = self.link.exchange(setpoints)
@@ -158,17 +203,25 @@ class ActuationService:
         except PlcError as error:
             health.count("exchange_failures")
             log.debug("%s: %s", self.config.vehicle, error)
+            with self._lock:
+                self.sequencer.disarm(self.clock(), "exchange failed")  # unconfirmed: zero until it is
             return None
+        now = self.clock()
         health.count("exchanges")
-        self.exchange_time = self.clock() - begin
+        self.exchange_time = now - begin
         if self.link.last_limited:
             health.count("setpoints_clamped")
         with self._lock:
             self.last_feedback = feedback
-        self._publish(feedback, setpoints)
+            self.last_good_exchange = now
+            epoch = self.gate.epoch
+            holds = self.estop.names()
+        self._publish(feedback, setpoints, reason, epoch, holds)
         return feedback
 
-    def _publish(self, feedback: Feedback, setpoints: Setpoints) -> None:
+    def _publish(
+        self, feedback: Feedback, setpoints: Setpoints, reason: SetpointReason, epoch: int | None, holds: list[str]
+    ) -> None:
         faults = [
             name
             for name in ("watchdog_tripped", "estop", "drive_fault", "steer_fault", "setpoint_limited")
@@ -184,7 +237,10 @@ class ActuationService:
             status=StatusBits(**{name: feedback.status.get(name, False) for name in STATUS_FIELDS}),
             faults=faults,
             heartbeat_echo=feedback.heartbeat_echo,
-            odometer=feedback.odometer,
+            odometer=max(-3e6, min(3e6, feedback.odometer)),
+            setpoint_reason=reason,
+            command_epoch=epoch,
+            estop_holds=holds,
         )
         self.runtime.publish(FEEDBACK, message)
 
@@ -201,6 +257,9 @@ class ActuationService:
         self.runtime.health.count("port_opens")
         if self.runtime.health.counters["port_opens"] > 1:
             self.runtime.health.count("reconnects")
+        with self._lock:
+            self.sequencer.disarm(self.clock(), "link reopened")
+            self.last_good_exchange = None
         self._backoff = self.config.backoff_initial
         log.info("%s: PLC link open on %s", self.config.vehicle, self.config.link.url)
         return True
@@ -211,6 +270,7 @@ class ActuationService:
         self.link.close()
         with self._lock:
             self.last_feedback = None
+            self.sequencer.disarm(self.clock(), "link lost")
         self._next_attempt = self.clock() + self._backoff
         self._backoff = min(self.config.backoff_max, self._backoff * 2.0)
 

@@ -48,6 +48,13 @@ RELAY = (
 CODES = 400
 
 
+def code_at(k: int) -> int:
+    """The setpoint code of the k-th pose: up and down a ramp of ``CODES``, 2 mm of ρ a pose (a sawtooth would
+    jump back 0.8 m, a pose the controller refuses as implausible)."""
+    phase = k % (2 * CODES)
+    return 100 + (phase if phase < CODES else 2 * CODES - 1 - phase)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-samples", type=positive_int, default=300)
     parser.add_argument(
@@ -148,7 +155,9 @@ class RawHops:
 
     def __init__(self, bench: Bench) -> None:
         pose = Pose2D(stamp=now_ns(), x=-1.0, y=0.0, theta=0.0, quality=90, reflectors=6, source="nav200")
-        cmd = DriveCommand(stamp=now_ns(), vehicle="bench-1", seq=1, v=0.5, delta=0.0, mode="global", pose_stamp=1)
+        cmd = DriveCommand(
+            stamp=now_ns(), vehicle="bench-1", epoch=1, seq=1, v=0.5, delta=0.0, mode="global", pose_stamp=1
+        )
         self.pose = pose.to_json()
         self.relay = bench.spawn(
             raw=[sys.executable, "-c", RELAY, json.dumps([bench.endpoint]), cmd.to_json().decode()]
@@ -216,9 +225,11 @@ class Trucks:
             goal = Goal(stamp=now_ns(), goal_id="bench", vehicle=name, x=0.0, y=0.0, theta=0.0)
             list(bench.session.get(f"fleet/{name}/goal", payload=goal.to_json(), timeout=5.0))
         deadline = time.monotonic() + 20
-        while not self.emulators.all_enabled():
+        while not self.emulators.all_enabled():  # the first commands make the enable edges
             if time.monotonic() > deadline:
                 raise RuntimeError("the PLC emulators were not enabled")
+            for publisher in self.publishers.values():
+                publisher.put(pose_for(code_at(0) - 1))  # not a code the timing looks for
             time.sleep(0.1)
 
     def drive(self, seconds: float, rate: float = 10.0, warmup: float = 1.0) -> tuple[list[float], int, int]:
@@ -233,7 +244,7 @@ class Trucks:
         # The trucks' sensors are not synchronised: truck i publishes at phase i / N of the period.
         slot = period / len(self.names)
         while time.monotonic() - begin < seconds + warmup:
-            code = 100 + k % CODES
+            code = code_at(k)
             for i, name in enumerate(self.names):
                 delay = begin + k * period + i * slot - time.monotonic()
                 if delay > 0:
@@ -264,7 +275,7 @@ class Trucks:
         publisher = self.publishers[name]
         latencies, baseline, missing = [], [], 0
         for k in range(samples):
-            code = 100 + k % CODES
+            code = code_at(k)
             payload = pose_for(code)  # encoded before the clock starts, as the baseline's payload is
             sent = time.time()
             publisher.put(payload)

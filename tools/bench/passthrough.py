@@ -44,7 +44,7 @@ def run_controller(session: Any, vehicle: str) -> None:
         seq += 1
         v = min(gains.v_max, gains.k_v * math.hypot(pose.x, pose.y))
         command = DriveCommand(
-            stamp=now_ns(), vehicle=vehicle, seq=seq, v=v, delta=0.0, mode="global", pose_stamp=pose.stamp
+            stamp=now_ns(), vehicle=vehicle, epoch=1, seq=seq, v=v, delta=0.0, mode="global", pose_stamp=pose.stamp
         )
         publisher.put(command.to_json())
 

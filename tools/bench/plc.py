@@ -99,6 +99,7 @@ def sigkill() -> tuple[float, bool]:
                     cmd = DriveCommand(
                         stamp=now_ns(),
                         vehicle="bench-1",
+                        epoch=1,
                         seq=seq[0],
                         v=v,
                         delta=0.0,

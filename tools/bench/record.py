@@ -184,7 +184,9 @@ def fleet_load(stack: Stack, trucks: int, seconds: float, folder: Path) -> tuple
             (f"fleet/{v}/truth", pose, 10),
             (
                 f"fleet/{v}/cmd",
-                DriveCommand(stamp=now_ns(), vehicle=v, seq=1, v=0.5, delta=0.1, mode="global", pose_stamp=1).to_json(),
+                DriveCommand(
+                    stamp=now_ns(), vehicle=v, epoch=1, seq=1, v=0.5, delta=0.1, mode="global", pose_stamp=1
+                ).to_json(),
                 10,
             ),
             (

@@ -51,7 +51,7 @@ def synthesize(path: Path, trucks: int, seconds: float) -> int:
                         ).to_json()
                     elif name == "cmd":
                         data = DriveCommand(
-                            stamp=t, vehicle=v, seq=step + 1, v=0.5, delta=0.1, mode="global", pose_stamp=t
+                            stamp=t, vehicle=v, epoch=1, seq=step + 1, v=0.5, delta=0.1, mode="global", pose_stamp=t
                         ).to_json()
                     elif name == "state":
                         data = ControllerState(

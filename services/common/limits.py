@@ -1,0 +1,39 @@
+"""The truck's drive and steering limits, and the one clamp that every command passes (controller and plc)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class DriveLimits:
+    """Physical limits of the rear drive-and-steer wheel, SI units."""
+
+    v_max: float = 1.0
+    """Drive speed, m/s, either direction."""
+    delta_max: float = 1.48
+    """Steering angle, rad, either side (the steering stop)."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.v_max) and 0.0 < self.v_max <= 10.0):
+            raise ValueError(f"v_max must be within (0, 10] m/s, got {self.v_max!r}")
+        if not (math.isfinite(self.delta_max) and 0.0 < self.delta_max < math.pi / 2):
+            raise ValueError(f"delta_max must be within (0, pi/2) rad, got {self.delta_max!r}")
+
+    def clamp(self, v: float, delta: float) -> tuple[float, float, bool]:
+        """(v, δ) within the limits, and whether either had to be clamped. Non-finite values become 0."""
+        limited = False
+        if not math.isfinite(v):
+            v, limited = 0.0, True
+        if not math.isfinite(delta):
+            delta, limited = 0.0, True
+        if abs(v) > self.v_max:
+            v, limited = math.copysign(self.v_max, v), True
+        if abs(delta) > self.delta_max:
+            delta, limited = math.copysign(self.delta_max, delta), True
+        return v, delta, limited
+
+
+PAPER_TRUCK = DriveLimits()
+"""The truck of the paper's experiment: |v| ≤ 1 m/s, |δ| ≤ 1.48 rad."""
