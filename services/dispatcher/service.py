@@ -1,6 +1,10 @@
 """The dispatcher: knows the fleet from liveliness tokens and status topics, assigns goals (``any`` → the nearest
 idle truck), queues them per vehicle, runs missions, re-plans when a truck goes offline, holds e-stops (and
-republishes them at 1 Hz), and answers the CLI on ``<root>/_/dispatcher/*``."""
+republishes them at 1 Hz), and answers the CLI on ``<root>/_/dispatcher/*``.
+
+Every request carries its age (``max_age``): one the CLI has stopped waiting for is refused, never acted on late.
+Every refusal is counted in ``Health``; every state it keeps per truck is bounded.
+"""
 
 from __future__ import annotations
 
@@ -43,17 +47,20 @@ from schemas.keys import (
     STATE,
     match_key,
 )
+from services.common.requests import request_age_refusal
 from services.common.runtime import ServiceRuntime
-from services.dispatcher.fleet import TERMINAL, FleetState, MissionRun, VehicleInfo
+from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, MissionRun, VehicleInfo
 
 log = logging.getLogger(__name__)
 TICK = 0.1
 ESTOP_REPEAT = 1.0
 FORWARD_TIMEOUT = 2.0
+HOLD = "dispatcher"
+"""The name of the dispatcher's e-stop hold on every truck it stops."""
 
 
 def reply(accepted: bool, reason: str = "", **fields: Any) -> bytes:
-    return DispatchReply(stamp=now_ns(), accepted=accepted, reason=reason[:256], **fields).to_json()
+    return DispatchReply(stamp=now_ns(), accepted=accepted, reason=reason, **fields).to_json()
 
 
 class DispatcherService:
@@ -81,7 +88,16 @@ class DispatcherService:
         rt.serve_queries(rt.key(DISPATCH_STATUS, "_"), self.handle_status)
         log.info("dispatcher ready on %s/_/dispatcher/*", rt.root)
         while not rt.stop_event.wait(TICK):
-            self.tick()
+            try:
+                self.tick()
+            except Exception:  # one bad step must not end the dispatcher (and the e-stops it holds)
+                self.runtime.health.reject("tick_error", "see the log")
+                log.exception("dispatcher: periodic work failed")
+
+    def _refuse(self, counter: str, text: str, **fields: Any) -> bytes:
+        """A refusal: counted by ``counter`` in Health, the reason in the reply."""
+        self.runtime.health.reject(counter, text)
+        return reply(False, text, **fields)
 
     # -- what the fleet tells us -----------------------------------------------------------------------------
     def on_alive(self, sample: Any) -> None:
@@ -91,13 +107,25 @@ class DispatcherService:
         alive = str(sample.kind).endswith("PUT")
         with self._lock:
             went_offline = self.fleet.on_alive(found.vehicle, found.service, alive)
+        if went_offline is None:
+            self.runtime.health.reject("too_many_tokens", str(sample.key_expr))
+            return
         log.info("%s/%s %s", found.vehicle, found.service, "alive" if alive else "gone")
         if went_offline:
             self._offline(found.vehicle, found.service)
 
-    def _vehicle(self, key: str) -> VehicleInfo | None:
+    def _vehicle(self, key: str, vehicle: str | None = None) -> VehicleInfo | None:
+        """The known truck a key belongs to; None (counted) for another's message or an unknown truck."""
         found = match_key(key, self.runtime.root)
-        return None if found is None or found.vehicle == "_" else self.fleet.get(found.vehicle)
+        if found is None or found.vehicle == "_":
+            return None
+        if vehicle is not None and vehicle != found.vehicle:
+            self.runtime.health.reject("wrong_vehicle", key)
+            return None
+        info = self.fleet.known(found.vehicle)
+        if info is None:
+            self.runtime.health.reject("unknown_vehicle", key)
+        return info
 
     def on_pose(self, message: Message, key: str) -> None:
         assert isinstance(message, Pose2D)
@@ -108,7 +136,7 @@ class DispatcherService:
     def on_state(self, message: Message, key: str) -> None:
         assert isinstance(message, ControllerState)
         with self._lock:
-            if (info := self._vehicle(key)) is not None:
+            if (info := self._vehicle(key, message.vehicle)) is not None:
                 info.mode = message.mode
                 if info.goal_state in ("accepted", "active") and message.goal_id == info.goal_id:
                     info.error_position, info.error_heading = message.rho, message.theta_e
@@ -116,13 +144,17 @@ class DispatcherService:
     def on_feedback(self, message: Message, key: str) -> None:
         assert isinstance(message, ActuatorFeedback)
         with self._lock:
-            if (info := self._vehicle(key)) is not None and message.faults:
-                info.last_fault = "plc: " + ", ".join(message.faults)
+            if (info := self._vehicle(key, message.vehicle)) is not None:
+                info.estop_holds = list(message.estop_holds)
+                if message.faults:
+                    info.last_fault = "plc: " + ", ".join(message.faults)
 
     def on_goal_status(self, message: Message, key: str) -> None:
         assert isinstance(message, GoalStatus)
         with self._lock:
-            info = self.fleet.get(message.vehicle)
+            info = self._vehicle(key, message.vehicle)
+            if info is None:
+                return
             if info.goal_id not in (None, message.goal_id) and message.state in TERMINAL:
                 return  # an old goal ending after a newer one took over
             info.goal_id, info.goal_state = message.goal_id, message.state
@@ -139,18 +171,30 @@ class DispatcherService:
                     info.mission = None
 
     # -- requests --------------------------------------------------------------------------------------------
-    def handle_goal(self, payload: bytes) -> bytes:
+    def _decode(self, model: type[Message], payload: bytes, waited: float, what: str) -> Message | bytes:
+        """The request, or the refusal's reply (malformed, or too old to act on)."""
         try:
-            goal = decode(Goal, payload)
+            request = decode(model, payload)
         except MessageRejected as error:
-            self.runtime.health.reject(error.reason, error.detail)
-            return reply(False, f"malformed goal: {error.detail}")
+            return self._refuse(error.reason, f"malformed {what}: {error.detail}")
+        refusal = request_age_refusal(request, now_ns(), waited)
+        if refusal is not None:
+            return self._refuse("stale_request", refusal)
+        return request
+
+    def handle_goal(self, payload: bytes, waited: float = 0.0) -> bytes:
+        goal = self._decode(Goal, payload, waited, "goal")
+        if isinstance(goal, bytes):
+            return goal
+        assert isinstance(goal, Goal)
         with self._lock:
             vehicle = self._choose(goal.vehicle, goal.x, goal.y)
             if isinstance(vehicle, bytes):
                 return vehicle
             info = self.fleet.get(vehicle)
             if goal.queue == "enqueue" and not info.idle:
+                if len(info.queue) >= MAX_QUEUED:
+                    return self._refuse("queue_full", f"{vehicle} has {MAX_QUEUED} goals queued already")
                 info.queue.append(goal.model_copy(update={"vehicle": vehicle}))
                 return reply(
                     True, f"queued behind {len(info.queue) - 1} goal(s)", vehicle=vehicle, goal_id=goal.goal_id
@@ -165,23 +209,28 @@ class DispatcherService:
             vehicle = self.fleet.nearest_idle(x, y)
             if vehicle is None:
                 online = [v for v, i in self.fleet.vehicles.items() if i.online]
-                return reply(False, "no idle truck" + (f" (online: {', '.join(online)})" if online else " online"))
+                text = "no idle truck" + (f" (online: {', '.join(online)})" if online else " online")
+                return self._refuse("no_idle_truck", text)
             return vehicle
-        info = self.fleet.vehicles.get(target)
+        info = self.fleet.known(target)
         if info is None or not info.services:
-            return reply(False, f"unknown vehicle {target!r}: no service of it is alive")
+            return self._refuse("unknown_vehicle", f"unknown vehicle {target!r}: no service of it is alive")
         if not info.online:
-            missing = sorted(set(("localisation", "controller", "plc")) - info.services)
-            return reply(False, f"vehicle {target} is offline: {', '.join(missing)} not alive")
+            missing = sorted({"localisation", "controller", "plc"} - info.services)
+            return self._refuse("vehicle_offline", f"vehicle {target} is offline: {', '.join(missing)} not alive")
         return target
 
     def _forward(self, goal: Goal) -> bytes:
+        """Send a goal to its truck's controller, within what is left of the goal's own ``max_age``."""
+        left = goal.max_age - (now_ns() - goal.stamp) / 1e9
+        if left <= 0.05:
+            return self._refuse("stale_request", f"goal {goal.goal_id} is out of time before it could be sent")
         key = GOAL.key(goal.vehicle, root=self.runtime.root)
-        answer = self._query(key, goal.to_json(), GoalReply)
+        answer = self._query(key, goal.to_json(), GoalReply, min(FORWARD_TIMEOUT, left))
         if answer is None:
-            return reply(
-                False,
-                f"controller of {goal.vehicle} did not answer within {FORWARD_TIMEOUT} s",
+            return self._refuse(
+                "controller_silent",
+                f"controller of {goal.vehicle} did not answer within {min(FORWARD_TIMEOUT, left):.1f} s",
                 vehicle=goal.vehicle,
                 goal_id=goal.goal_id,
             )
@@ -190,10 +239,12 @@ class DispatcherService:
                 info = self.fleet.get(goal.vehicle)
                 info.goal_id, info.goal_state = goal.goal_id, "accepted"
                 info.error_position = info.error_heading = None
+        else:
+            self.runtime.health.reject("goal_refused", answer.reason)
         return reply(answer.accepted, answer.reason, vehicle=goal.vehicle, goal_id=goal.goal_id)
 
-    def _query(self, key: str, payload: bytes, model: type[GoalReply]) -> GoalReply | None:
-        for response in self.runtime.session.get(key, payload=payload, timeout=FORWARD_TIMEOUT):
+    def _query(self, key: str, payload: bytes, model: type[GoalReply], timeout: float) -> GoalReply | None:
+        for response in self.runtime.session.get(key, payload=payload, timeout=timeout):
             if response.ok is None:
                 continue
             try:
@@ -202,11 +253,17 @@ class DispatcherService:
                 self.runtime.health.reject(error.reason, key)
         return None
 
-    def handle_mission(self, payload: bytes) -> bytes:
+    def handle_mission(self, payload: bytes, waited: float = 0.0) -> bytes:
+        mission = self._decode(Mission, payload, waited, "mission")
+        if isinstance(mission, bytes):
+            return mission
+        assert isinstance(mission, Mission)
+        run = MissionRun(mission)
         try:
-            mission = decode(Mission, payload)
-        except MessageRejected as error:
-            return reply(False, f"malformed mission: {error.detail}")
+            for step in range(len(mission.steps)):
+                run.goal("any", now_ns(), FORWARD_TIMEOUT, step)
+        except ValueError as error:
+            return self._refuse("invalid_mission", f"mission {mission.mission_id}: {error}")
         first = mission.steps[0]
         with self._lock:
             vehicle = self._choose(mission.vehicle, first.x, first.y)
@@ -214,8 +271,9 @@ class DispatcherService:
                 return vehicle
             info = self.fleet.get(vehicle)
             if not info.idle:
-                return reply(False, f"vehicle {vehicle} is busy ({info.goal_id} {info.goal_state})", vehicle=vehicle)
-            info.mission = MissionRun(mission)
+                text = f"vehicle {vehicle} is busy ({info.goal_id} {info.goal_state})"
+                return self._refuse("vehicle_busy", text, vehicle=vehicle)
+            info.mission = run
         answer = self._send_step(vehicle)
         return reply(answer.accepted, answer.reason, vehicle=vehicle, goal_id=mission.mission_id)
 
@@ -224,18 +282,14 @@ class DispatcherService:
             info = self.fleet.get(vehicle)
             run = info.mission
             assert run is not None
-            step = run.mission.steps[run.step]
             run.dwell_until = None
-            goal = Goal(
-                stamp=now_ns(),
-                goal_id=run.goal_id(),
-                vehicle=vehicle,
-                x=step.x,
-                y=step.y,
-                theta=step.theta,
-                tolerance_position=step.tolerance_position,
-                tolerance_heading=step.tolerance_heading,
-            )
+            try:
+                goal = run.goal(vehicle, now_ns(), FORWARD_TIMEOUT + 1.0)
+            except ValueError as error:
+                info.mission = None
+                info.last_fault = f"mission {run.mission.mission_id}: {error}"
+                self.runtime.health.reject("invalid_mission", info.last_fault)
+                return DispatchReply(stamp=now_ns(), accepted=False, reason=info.last_fault)
         answer = decode(DispatchReply, self._forward(goal))
         if not answer.accepted:
             with self._lock:
@@ -243,27 +297,20 @@ class DispatcherService:
                 info.last_fault = f"mission {run.mission.mission_id} step {run.step}: {answer.reason}"
         return answer
 
-    def handle_request(self, payload: bytes) -> bytes:
-        try:
-            request = decode(DispatchRequest, payload)
-        except MessageRejected as error:
-            return reply(False, f"malformed request: {error.detail}")
+    def handle_request(self, payload: bytes, waited: float = 0.0) -> bytes:
+        request = self._decode(DispatchRequest, payload, waited, "request")
+        if isinstance(request, bytes):
+            return request
+        assert isinstance(request, DispatchRequest)
         with self._lock:
             known = sorted(v for v, i in self.fleet.vehicles.items() if i.services)
         targets = known if request.vehicle == "any" else [request.vehicle]
         if request.vehicle != "any" and request.vehicle not in known:
-            return reply(False, f"unknown vehicle {request.vehicle!r}: no service of it is alive")
+            return self._refuse("unknown_vehicle", f"unknown vehicle {request.vehicle!r}: no service of it is alive")
         if request.action == "cancel":
-            with self._lock:
-                info = self.fleet.get(request.vehicle)
-                info.queue.clear()
-                info.mission = None
-            key = GOAL_CANCEL.key(request.vehicle, root=self.runtime.root)
-            cancel = GoalCancel(stamp=now_ns(), reason=request.reason or f"canceled by {request.source}")
-            answer = self._query(key, cancel.to_json(), GoalReply)
-            if answer is None:
-                return reply(False, f"controller of {request.vehicle} did not answer", vehicle=request.vehicle)
-            return reply(answer.accepted, answer.reason, vehicle=request.vehicle, goal_id=answer.goal_id)
+            if request.vehicle == "any":
+                return self._refuse("invalid_request", "cancel needs one vehicle, not 'any'")
+            return self._cancel(request)
         engaged = request.action == "estop"
         with self._lock:
             for vehicle in targets:
@@ -277,7 +324,26 @@ class DispatcherService:
                 self._publish_estop(vehicle, engaged, request.reason or f"{request.action} by {request.source}")
         return reply(True, f"e-stop {'engaged' if engaged else 'released'}", vehicles=targets)
 
-    def handle_status(self, payload: bytes) -> bytes:
+    def _cancel(self, request: DispatchRequest) -> bytes:
+        with self._lock:
+            info = self.fleet.get(request.vehicle)
+            info.queue.clear()
+            info.mission = None
+        key = GOAL_CANCEL.key(request.vehicle, root=self.runtime.root)
+        left = request.max_age - (now_ns() - request.stamp) / 1e9
+        cancel = GoalCancel(
+            stamp=request.stamp,
+            reason=request.reason or f"canceled by {request.source}",
+            max_age=request.max_age,
+        )
+        answer = self._query(key, cancel.to_json(), GoalReply, max(0.1, min(FORWARD_TIMEOUT, left)))
+        if answer is None:
+            return self._refuse(
+                "controller_silent", f"controller of {request.vehicle} did not answer", vehicle=request.vehicle
+            )
+        return reply(answer.accepted, answer.reason, vehicle=request.vehicle, goal_id=answer.goal_id)
+
+    def handle_status(self, payload: bytes, waited: float = 0.0) -> bytes:
         now = self.clock()
         with self._lock:
             vehicles = [info.status(now) for _, info in sorted(self.fleet.vehicles.items()) if info.services]
@@ -298,7 +364,8 @@ class DispatcherService:
                         log.info("mission %s done on %s", run.mission.mission_id, vehicle)
                         info.mission = None
                 if info.mission is None and info.queue and info.online and info.goal_state in (None, *TERMINAL):
-                    to_send.append(info.queue.popleft())
+                    goal = info.queue.popleft()  # sent now, on the dispatcher's own clock
+                    to_send.append(goal.model_copy(update={"stamp": now_ns(), "max_age": FORWARD_TIMEOUT + 1.0}))
         for vehicle in to_step:
             self._send_step(vehicle)
         for goal in to_send:
@@ -310,7 +377,7 @@ class DispatcherService:
                     self._publish_estop(vehicle, True, "held by the dispatcher")
 
     def _publish_estop(self, vehicle: str, engaged: bool, reason: str) -> None:
-        message = EStop(stamp=now_ns(), vehicle=vehicle, engaged=engaged, source="dispatcher", reason=reason[:256])
+        message = EStop(stamp=now_ns(), vehicle=vehicle, engaged=engaged, source=HOLD, reason=reason)
         self.runtime.publish(ESTOP, message, vehicle=vehicle)
 
     def _offline(self, vehicle: str, service: str) -> None:
