@@ -34,6 +34,12 @@ from schemas.keys import ALIVE, check_vehicle
 from services.common.zenoh_config import client_config
 
 PR_SET_PDEATHSIG = 1
+STABLE_AFTER = 30.0
+"""s a process must run for its restart backoff to start again from 1 s."""
+FAST_FAILURE = 10.0
+"""s: a process that exits sooner than this after starting failed fast ..."""
+GIVE_UP_AFTER = 5
+"""... and after this many fast failures in a row it is not restarted again."""
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
@@ -112,9 +118,30 @@ class Supervised:
         self.restarts = 0
         self.backoff = 1.0
         self.next_start = 0.0
+        self.started_at = 0.0
+        self.fast_failures = 0
+        self.given_up = False
         self._log: IO[bytes] | None = None
 
+    def last_line(self) -> str:
+        """The last line the process logged (its reason for exiting, usually)."""
+        try:
+            lines = self.log_path.read_bytes()[-4096:].decode(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return lines[-1].strip() if lines else ""
+
+    def exited(self, now: float) -> None:
+        """Account for an exit: the backoff starts again after a stable run; fast failures add up."""
+        ran = now - self.started_at
+        if ran >= STABLE_AFTER:
+            self.backoff, self.fast_failures = 1.0, 0
+        elif ran < FAST_FAILURE:
+            self.fast_failures += 1
+        self.given_up = self.fast_failures >= GIVE_UP_AFTER
+
     def start(self) -> None:
+        self.started_at = time.monotonic()
         self._log = self.log_path.open("ab")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "tools.cli", *self.spec.args],
@@ -154,10 +181,18 @@ class Supervisor:
     def watch_once(self) -> None:
         now = time.monotonic()
         for child in self.children:
-            if child.proc is None or child.proc.poll() is None:
+            if child.proc is None or child.proc.poll() is None or child.given_up:
                 continue
             if child.next_start == 0.0:
                 code = child.proc.returncode
+                child.exited(now)
+                if child.given_up:
+                    self.say(
+                        f"{child.spec.name} failed {child.fast_failures} times within {FAST_FAILURE:g} s of "
+                        f"starting; not restarting it. Its last words: {child.last_line() or '(nothing)'} "
+                        f"(see {child.log_path})"
+                    )
+                    continue
                 child.next_start = now + child.backoff
                 self.say(
                     f"{child.spec.name} exited with {code}; restarting in {child.backoff:.0f} s (see {child.log_path})"
@@ -182,6 +217,8 @@ class Supervisor:
         try:
             while time.monotonic() - started < timeout and not self.stop_event.is_set():
                 self.watch_once()
+                if failed := [c.spec.name for c in self.children if c.given_up]:
+                    raise RuntimeError(f"not up: {', '.join(failed)} kept failing at start (see above)")
                 if session is None:
                     try:
                         session = zenoh.open(config)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from services.common.runtime import ServiceRuntime, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
-from services.recorder.service import Recorder, RecorderConfig
+from services.recorder.service import Recorder, RecorderConfig, RecorderStartError
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -41,8 +41,14 @@ def run(args: argparse.Namespace) -> int:
     with ServiceRuntime("recorder", "_", settings_from_args(args), announce=False) as runtime:
         runtime.install_signal_handlers()
         recorder = Recorder(config, runtime)
-        recorder.run()
+        try:
+            recorder.run()
+        except RecorderStartError as error:
+            print(f"forkfleet record: {error.strerror}", file=sys.stderr, flush=True)
+            return 1
         print(f"recorded {len(recorder.files)} file(s): {', '.join(str(p) for p in recorder.files)}", flush=True)
+        if recorder.dropped:
+            print(f"forkfleet record: {recorder.dropped} messages dropped during disk faults", file=sys.stderr)
     return 0
 
 

@@ -1,12 +1,20 @@
 """The recorder service: subscribes ``<root>/**`` into a Zenoh FIFO channel, and one writer thread takes the
 samples in batches and writes them to MCAP, flushing at least every second and rotating by size and duration.
+
+Disk faults (a read-only or full file system, the folder removed) never end the recorder: it says so in one line
+(the path and the cause), abandons the part it was writing (valid up to its last flush, as after a kill), counts
+what it cannot write as dropped, and tries a new part every ``retry_period`` until the disk takes it again. Parts
+already closed are untouched. Only a folder it cannot write at start-up is an error (``RecorderStartError``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
+import errno
 import json
 import logging
+import os
 import platform
 import threading
 import time
@@ -32,6 +40,8 @@ class RecorderConfig:
     split_duration: float = 3600.0
     """Seconds per file before a new one is started."""
     flush_period: float = 1.0
+    retry_period: float = 2.0
+    """s between attempts to start a new part after a disk fault."""
     queue_size: int = 200_000
     """Samples the Zenoh channel holds before it pushes back on the network."""
     prefix: str = "fleet"
@@ -47,6 +57,16 @@ def versions() -> dict[str, str]:
     return out
 
 
+class RecorderStartError(OSError):
+    """The recording folder cannot be written at start-up: the message names the path and the cause."""
+
+
+def describe(error: OSError) -> str:
+    """``Read-only file system (EROFS)``: the cause of a disk fault, for one line of log."""
+    name = errno.errorcode.get(error.errno or 0, "")
+    return f"{error.strerror or error}" + (f" ({name})" if name else "")
+
+
 class Recorder:
     def __init__(self, config: RecorderConfig, runtime: ServiceRuntime) -> None:
         self.config = config
@@ -60,6 +80,13 @@ class Recorder:
         self._writer: RecordingWriter | None = None
         self._opened = 0.0
         self._lock = threading.Lock()
+        self.fault: str | None = None
+        """The disk fault in force (one sentence), or None while recording."""
+        self.fault_since = 0.0
+        self.next_attempt = 0.0
+        self.write_errors = 0
+        self.dropped = 0
+        """Messages taken off the bus and not written (while a fault is in force)."""
 
     # -- the bus side ----------------------------------------------------------------------------------------
     # Samples wait in a Zenoh FIFO channel (filled by Zenoh's own threads, no Python per sample) and the writer
@@ -89,6 +116,57 @@ class Recorder:
         self.files.append(path)
         log.info("recording to %s", path)
 
+    def _fail(self, error: OSError, what: str) -> None:
+        """A disk fault: one line, the part abandoned (valid up to its last flush), retries from now on."""
+        path = self.files[-1] if self._file is not None and self.files else self.config.out
+        self.write_errors += 1
+        if self.fault is None:
+            self.fault_since = time.monotonic()
+            log.error(
+                "recorder: cannot %s %s: %s; dropping messages and trying a new part every %g s "
+                "(files already written are complete)",
+                what,
+                path,
+                describe(error),
+                self.config.retry_period,
+            )
+        self.fault = f"{what} {path}: {describe(error)}"
+        self.next_attempt = time.monotonic() + self.config.retry_period
+        if self._file is not None:
+            with contextlib.suppress(OSError):  # the data after the last flush is what the fault cost
+                self._file.close()
+        self._writer, self._file = None, None
+
+    def _try_open(self) -> bool:
+        """Start a part; after a fault, retry no more often than ``retry_period``. False while faulted."""
+        if self._writer is not None:
+            return True
+        if time.monotonic() < self.next_attempt:
+            return False
+        try:
+            self._open()
+        except OSError as error:
+            self._fail(error, "write recordings to")
+            return False
+        if self.fault is not None:
+            log.warning(
+                "recorder: recording again to %s after %.1f s (%d messages dropped so far)",
+                self.files[-1],
+                time.monotonic() - self.fault_since,
+                self.dropped,
+            )
+            self.fault = None
+        return True
+
+    def _folder_gone(self) -> bool:
+        """The part being written was removed from under us (its folder deleted): it would record into nothing."""
+        if self._file is None or not self.files:
+            return False
+        try:
+            return os.stat(self.files[-1]).st_ino != os.fstat(self._file.fileno()).st_ino
+        except OSError:
+            return True
+
     def _close(self) -> None:
         if self._writer is not None and self._file is not None:
             vehicles = sorted({k.split("/")[1] for k in self._writer.counts if k.count("/") >= 2} - {"_"})
@@ -106,13 +184,28 @@ class Recorder:
     def _rotate_if_due(self) -> None:
         writer = self._writer
         if writer is None:
-            self._open()
+            self._try_open()
             return
         too_big = writer.bytes_written >= self.config.split_size * 1e6
         too_old = time.monotonic() - self._opened >= self.config.split_duration
         if too_big or too_old:
-            self._close()
-            self._open()
+            try:
+                self._close()
+            except OSError as error:
+                self._fail(error, "finish")
+                return
+            self._try_open()
+
+    def _flush(self) -> None:
+        if self._writer is None:
+            return
+        if self._folder_gone():
+            self._fail(FileNotFoundError(errno.ENOENT, "the file or its folder was removed"), "keep writing")
+            return
+        try:
+            self._writer.flush()
+        except OSError as error:
+            self._fail(error, "write")
 
     # -- the writer thread -----------------------------------------------------------------------------------
     def run(self) -> None:
@@ -124,7 +217,12 @@ class Recorder:
                 f"{rt.root}/{self.config.keys}", zenoh.handlers.FifoChannel(self.config.queue_size)
             )
         )
-        self._open()
+        try:
+            self._open()
+        except OSError as error:
+            raise RecorderStartError(
+                error.errno or 0, f"cannot write recordings to {self.config.out}: {describe(error)}"
+            ) from error
         rt.announce()
         last_flush = time.monotonic()
         try:
@@ -132,50 +230,65 @@ class Recorder:
                 if not self._drain():
                     time.sleep(0.002)
                 if time.monotonic() - last_flush >= self.config.flush_period:
-                    assert self._writer is not None
-                    self._writer.flush()
+                    self._flush()
                     last_flush = time.monotonic()
                     self._rotate_if_due()
                     self._report()
             while self._drain():
                 pass
         finally:
-            self._close()
+            try:
+                self._close()
+            except OSError as error:
+                self._fail(error, "finish")
             self._report()
 
     def _drain(self, batch: int = 5_000) -> int:
-        """Write what the channel holds (up to ``batch`` samples); returns how many were written."""
-        writer = self._writer
-        assert writer is not None
+        """Write what the channel holds (up to ``batch`` samples); returns how many were taken. While a disk
+        fault is in force they are taken and counted as dropped (the bus must not back up into the fleet)."""
         receive = self.subscriber.try_recv
         totals = self.totals
-        written = 0
-        while written < batch:
+        taken = 0
+        while taken < batch:
             sample = receive()
             if sample is None:
                 break
+            taken += 1
             key = str(sample.key_expr)
             payload = sample.payload.to_bytes()
-            valid = writer.write(key, payload, now_ns())
             counts = totals.get(key)
             if counts is None:
                 with self._lock:
                     counts = totals.setdefault(key, TopicCounts())
             counts.received += 1
+            writer = self._writer
+            if writer is None:
+                counts.dropped += 1
+                self.dropped += 1
+                continue
+            try:
+                valid = writer.write(key, payload, now_ns())
+            except OSError as error:
+                counts.dropped += 1
+                self.dropped += 1
+                self._fail(error, "write")
+                continue
             counts.written += 1
             if not valid:
                 counts.invalid += 1
             elif key.endswith("/params"):
                 self._note_params(key, payload)
-            written += 1
-        return written
+        return taken
 
     def _note_params(self, key: str, payload: bytes) -> None:
-        data = json.loads(payload)
-        self.params[key.split("/")[-2]] = {
-            "controller": str(data["controller"]),
-            **{k: json.dumps(v) for k, v in data["settings"].items()},
-        }
+        try:
+            data = json.loads(payload)
+            self.params[key.split("/")[-2]] = {
+                "controller": str(data["controller"]),
+                **{k: json.dumps(v) for k, v in data["settings"].items()},
+            }
+        except (ValueError, KeyError, TypeError, AttributeError):
+            self.runtime.health.reject("bad_params", key)
 
     def _report(self) -> None:
         health = self.runtime.health
@@ -189,7 +302,11 @@ class Recorder:
             agg.written += counts.written
             agg.dropped += counts.dropped
             agg.invalid += counts.invalid
-        counters = {"files": len(self.files)}
+        counters = {
+            "files": len(self.files),
+            "write_errors": self.write_errors,
+            "disk_fault": int(self.fault is not None),
+        }
         for name in ("received", "written", "dropped", "invalid"):
             counters[name] = sum(getattr(c, name) for _, c in totals)
         for kind, agg in sorted(by_kind.items())[:12]:
