@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from schemas import ActuatorFeedback, GoalStatus, MessageRejected, decode
 from schemas.keys import match_key
 from tools.replay.read import ReadReport, read_files
 
@@ -73,21 +73,25 @@ def load(paths: list[Path], root: str = "fleet") -> Recording:
     report = ReadReport()
     for record in read_files(paths, report):
         found = match_key(record.topic, root)
-        if found is None or found.vehicle == "_":
+        if found is None or found.vehicle == "_" or found.spec.model is None:
             continue
         name = found.spec.name
         if name not in SERIES_FIELDS and name != "goal_status":
             continue
-        data = json.loads(record.data)
-        t = int(data.get("stamp", record.publish_time)) / 1e9
-        if name == "goal_status":
-            statuses.append(data)
+        try:  # every payload is validated: a recording is evidence, not trusted input
+            message = decode(found.spec.model, record.data)
+        except MessageRejected:
+            report.unusable += 1
+            continue
+        t = int(getattr(message, "stamp", record.publish_time)) / 1e9
+        if isinstance(message, GoalStatus):
+            statuses.append(message.model_dump())
             continue
         rows[(found.vehicle, name)].append(
-            (t, tuple(float(data[f]) for f in SERIES_FIELDS[name]), str(data.get("mode", "")))
+            (t, tuple(float(getattr(message, f)) for f in SERIES_FIELDS[name]), str(getattr(message, "mode", "")))
         )
-        if name == "feedback" and data.get("faults"):
-            faults[found.vehicle].append((t, ",".join(data["faults"])))
+        if isinstance(message, ActuatorFeedback) and message.faults:
+            faults[found.vehicle].append((t, ",".join(message.faults)))
     series: dict[str, dict[str, Series]] = defaultdict(dict)
     for (vehicle, name), samples in rows.items():
         samples.sort(key=lambda row: row[0])

@@ -137,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
     if report_missing_files("report", args.files):
         return 2
     rec = load(args.files)
+    for line in rec.report.damage_lines():
+        print(f"forkfleet report: damaged: {line}", file=sys.stderr)
     if not rec.goals:
         print(f"forkfleet report: no goals in the recording ({rec.report.describe()})", file=sys.stderr)
         return 1

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from schemas.keys import check_vehicle
 from services.controller.goals import ControllerConfig
 from services.controller.law import wrap_angle
 from services.controller.params import ControlParams
@@ -37,6 +38,8 @@ PERIOD = 0.1
 SUCCESS_DWELL = 1.0
 RESIM_MARGIN = 30.0
 """Seconds a re-simulated goal may run beyond the recorded one."""
+MAX_RESIM = 3600.0
+"""Seconds of a goal re-simulated at most (a goal recorded as longer is skipped with a line)."""
 SMOOTHING = 10
 """Control steps averaged in the input-disturbance estimate."""
 
@@ -265,12 +268,15 @@ def run(args: argparse.Namespace) -> int:
     if report_missing_files("what-if", args.files):
         return 2
     try:
+        check_vehicle(args.vehicle)
         config = ControllerConfig.from_file(args.gains, args.vehicle) if args.gains else ControllerConfig(args.vehicle)
     except (OSError, ValueError, TypeError) as error:
         print(f"forkfleet what-if: {error}", file=sys.stderr)
         return 2
     params = ControlParams(args.mode or config.controller, config.gains, config.options)
     rec = load(args.files)
+    for line in rec.report.damage_lines():
+        print(f"forkfleet what-if: damaged: {line}", file=sys.stderr)
     goals = [g for g in rec.goals if g.vehicle == args.vehicle]
     if not goals:
         print(f"forkfleet what-if: no goals of {args.vehicle} in the recording", file=sys.stderr)
@@ -282,7 +288,11 @@ def run(args: argparse.Namespace) -> int:
         if truth is None:
             continue
         start = (truth.at("x", goal.start), truth.at("y", goal.start), truth.at("theta", goal.start))
-        duration = math.ceil(((goal.end or truth.t[-1]) - goal.start + RESIM_MARGIN) / PERIOD) * PERIOD
+        recorded = (goal.end or float(truth.t[-1])) - goal.start
+        if not 0.0 <= recorded <= MAX_RESIM:
+            print(f"forkfleet what-if: goal {goal.goal_id} lasts {recorded:.0f} s in the recording: skipped")
+            continue
+        duration = math.ceil((recorded + RESIM_MARGIN) / PERIOD) * PERIOD
         s = replace(
             base,
             name=f"what-if {goal.goal_id}",

@@ -8,13 +8,13 @@ import argparse
 import json
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from schemas import ActuatorFeedback, ControllerState, DriveCommand, Pose2D
 from services.recorder.writer import RecordingWriter
 from tools.bench.report import BenchReport, Figure
 from tools.replay.main import convert
-from tools.replay.read import ReadReport, read_files
 
 RATES = {"pose": 10, "truth": 10, "cmd": 10, "state": 10, "feedback": 20}
 
@@ -78,9 +78,24 @@ def synthesize(path: Path, trucks: int, seconds: float) -> int:
     return count
 
 
+def library_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log time, payload) of every message, by the mcap library's own streaming reader: the baselines
+    do not use forkfleet's reader, so they stay put when it changes."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    topics: dict[int, str] = {}
+    with path.open("rb") as stream:
+        for record in StreamReader(stream).records:
+            if isinstance(record, Channel):
+                topics[record.id] = record.topic
+            elif isinstance(record, Message):
+                yield topics[record.channel_id], record.log_time, record.data
+
+
 def reader_rate(path: Path) -> float:
     begin = time.perf_counter()
-    count = sum(1 for _ in read_files([path], ReadReport()))
+    count = sum(1 for _ in library_messages(path))
     return count / (time.perf_counter() - begin)
 
 
@@ -105,10 +120,10 @@ def per_message_rate(path: Path, out: Path) -> float:
     recording.save(out)
     count = 0
     begin = time.perf_counter()
-    for record in read_files([path], ReadReport()):
-        data = json.loads(record.data)
-        recording.set_time("log_time", timestamp=record.log_time * 1e-9)
-        entity = "/" + record.topic
+    for topic, log_time, payload in library_messages(path):
+        data = json.loads(payload)
+        recording.set_time("log_time", timestamp=log_time * 1e-9)
+        entity = "/" + topic
         if "x" in data:
             rr.log(entity, rr.Points2D([[data["x"], data["y"]]]), recording=recording)
         else:

@@ -7,8 +7,9 @@ Examples::
     forkfleet replay run.mcap --serve-web                        # headless web viewer on 127.0.0.1
     forkfleet replay run.mcap --vehicle forklift-1 --from 10 --to 60 --save part.rrd
 
-Rotated parts replay as one, in order; a truncated file is recovered up to its last complete chunk and the
-loss is reported. ``--from``/``--to`` are seconds from the first message.
+Rotated parts replay as one, in order; a truncated file is recovered up to its last complete chunk, a damaged
+part (a chunk whose CRC or size does not check, a record that does not parse) is skipped with one line naming the
+file and offset, and the losses are reported. ``--from``/``--to`` are seconds from the first message.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def convert(
 ) -> tuple[ReadReport, int]:
     """Read, collect and send; returns the read report and the number of rows sent."""
     report = ReadReport()
-    collected = collect(read_grouped(paths, report, vehicle, root), root=root, start=start, end=end)
+    collected = collect(read_grouped(paths, report, vehicle, root), root=root, start=start, end=end, report=report)
     rows = send(collected, recording)
     return report, rows
 
@@ -92,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
     report, rows = convert(args.files, recording, args.vehicle, args.start, args.end, args.root)
     recording.flush()
     recording.disconnect()
+    for line in report.damage_lines():
+        print(f"forkfleet replay: damaged: {line}", file=sys.stderr)
     print(
         f"{report.describe()}; {rows} rows sent in {time.perf_counter() - started:.1f} s"
         + (f" to {target}" if target is not None else f" to {args.connect}"),

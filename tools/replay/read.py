@@ -1,24 +1,32 @@
-"""Reading recordings: rotated parts in order, truncated files recovered up to their last complete record.
+"""Reading recordings: rotated parts in order; truncated, damaged or crafted files read as far as they can be
+trusted (``tools.replay.frames``), with what was lost reported, never raised.
 
 Pure over byte streams: ``read_stream(IO[bytes])`` works on files and ``BytesIO`` alike.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
-import os
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import IO, Any
 
-import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata
-from mcap.stream_reader import StreamReader
+from mcap.opcode import Opcode
+from mcap.records import Channel, Metadata
 
 from services.recorder.writer import INVALID_FLAG
+from tools.replay.frames import CHUNK_DATA, Buffer, Damage, Framer, FrameReport, inner_records, load, message_fields
+
+DAMAGE_LINES = 20
+"""Damage lines said per run at most (the rest are counted)."""
+RECORD_ERRORS = (McapError, EOFError, ValueError, UnicodeDecodeError, KeyError, IndexError, TypeError, struct.error)
+"""What the mcap library's record parsers raise on a record that passed framing but not parsing."""
 
 
 @dataclass
@@ -34,15 +42,30 @@ class ReadReport:
     files: list[str] = field(default_factory=list)
     messages: int = 0
     invalid: int = 0
+    """Messages the recorder flagged as failing their schema (skipped)."""
+    unusable: int = 0
+    """Messages whose payload the reader could not use (not a valid message of its topic)."""
     truncated: list[str] = field(default_factory=list)
     lost_bytes: int = 0
+    damage: list[Damage] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     """Metadata records by name (the last part's wins)."""
+
+    def absorb(self, name: str, framing: FrameReport) -> None:
+        """What framing one file found: damage, a truncated tail, bytes lost."""
+        self.damage.extend(framing.damage)
+        self.lost_bytes += framing.lost_bytes
+        if framing.truncated_at is not None:
+            self.truncated.append(name)
 
     def describe(self) -> str:
         text = f"{self.messages} messages from {len(self.files)} file(s)"
         if self.invalid:
             text += f", {self.invalid} flagged invalid (skipped)"
+        if self.unusable:
+            text += f", {self.unusable} unusable payloads (skipped)"
+        if self.damage:
+            text += f"; {len(self.damage)} damaged part(s) skipped (first: {self.damage[0]})"
         if self.truncated:
             text += (
                 f"; truncated: {', '.join(self.truncated)} — recovered up to the last complete chunk, "
@@ -50,49 +73,106 @@ class ReadReport:
             )
         return text
 
+    def damage_lines(self) -> list[str]:
+        """One line per damaged part (at most ``DAMAGE_LINES``, then how many more)."""
+        lines = [str(d) for d in self.damage[:DAMAGE_LINES]]
+        if len(self.damage) > DAMAGE_LINES:
+            lines.append(f"… and {len(self.damage) - DAMAGE_LINES} more damaged parts")
+        return lines
+
+
+def parse_channel(body: bytes) -> Channel:
+    """A channel record (``ValueError`` for one that does not parse or whose fields are not what they claim)."""
+    try:
+        channel: Channel = Channel.read(ReadDataStream(BytesIO(body)))
+    except RECORD_ERRORS as error:
+        raise ValueError(f"unreadable channel record ({error})") from None
+    if not isinstance(channel.topic, str) or not isinstance(channel.metadata, dict):
+        raise ValueError("a channel record with fields of the wrong type")
+    return channel
+
+
+def parse_metadata(body: bytes) -> Metadata:
+    try:
+        record: Metadata = Metadata.read(ReadDataStream(BytesIO(body)))
+    except RECORD_ERRORS as error:
+        raise ValueError(f"unreadable metadata record ({error})") from None
+    return record
+
+
+def read_buffer(buf: Buffer, report: ReadReport, name: str) -> Iterator[Record]:
+    """Messages of one file in memory, in file order (damage, truncation and loss noted in ``report``)."""
+    framer = Framer(buf, name)
+    channels: dict[int, Channel] = {}
+    for body in framer.summary_records():
+        with contextlib.suppress(ValueError):  # the same channel is inside the data, or the damage found there
+            channel = parse_channel(body)
+            channels[channel.id] = channel
+
+    def use(opcode: int, body: bytes, offset: int) -> Record | None:
+        if opcode == Opcode.MESSAGE:
+            fields = message_fields(body)
+            if fields is None:
+                framer.report.damage.append(Damage(name, offset, "a message record cut short"))
+                return None
+            channel = channels.get(fields[0])
+            if channel is None:
+                report.unusable += 1
+                return None
+            if channel.metadata.get(INVALID_FLAG) == "true":
+                report.invalid += 1
+                return None
+            report.messages += 1
+            return Record(channel.topic, fields[1], fields[2], fields[3])
+        try:
+            if opcode == Opcode.CHANNEL:
+                channel = parse_channel(body)
+                channels[channel.id] = channel
+            elif opcode == Opcode.METADATA:
+                record = parse_metadata(body)
+                report.metadata[record.name] = dict(record.metadata)
+        except ValueError as error:
+            framer.report.damage.append(Damage(name, offset, str(error)))
+        return None
+
+    for opcode, body, offset in framer.units():
+        if opcode == CHUNK_DATA:
+            for inner, record_body in inner_records(body, offset, name, framer.report.damage):
+                if (record := use(inner, record_body, offset)) is not None:
+                    yield record
+        elif (record := use(opcode, body, offset)) is not None:
+            yield record
+    report.absorb(name, framer.report)
+
 
 def read_stream(stream: IO[bytes], report: ReadReport, name: str, size: int | None = None) -> Iterator[Record]:
-    """Messages of one MCAP stream, in file order; a truncated tail is noted in ``report``, not raised."""
-    channels: dict[int, Channel] = {}
-    reader = StreamReader(stream, record_size_limit=1 << 30)
-    position = 0
-    complete = False
+    """Messages of one MCAP stream, in file order; a truncated or damaged part is noted in ``report``, not
+    raised. ``size`` is accepted for callers that know it (the stream is read whole either way)."""
+    buf = load(stream)
     try:
-        for record in reader.records:
-            if isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Message):
-                channel = channels.get(record.channel_id)
-                if channel is None:
-                    continue
-                if channel.metadata.get(INVALID_FLAG) == "true":
-                    report.invalid += 1
-                    continue
-                report.messages += 1
-                yield Record(channel.topic, record.log_time, record.publish_time, record.data)
-            elif isinstance(record, Metadata):
-                report.metadata[record.name] = dict(record.metadata)
-            position = stream.tell() if stream.seekable() else position
-        complete = True
-    except (McapError, EOFError, ValueError, OSError, KeyError, struct.error, zstandard.ZstdError):
-        pass  # a truncated tail: everything before it has been yielded
-    if not complete:
-        report.truncated.append(name)
-        if size is not None:
-            report.lost_bytes += max(0, size - position)
+        yield from read_buffer(buf, report, name)
+    finally:
+        if not isinstance(buf, bytes):
+            buf.close()
 
 
 def read_files(paths: Iterable[Path], report: ReadReport) -> Iterator[Record]:
-    """Every part, ordered by name (parts are named by their start time)."""
+    """Every part, ordered by name (parts are named by their start time); a file that cannot be opened is
+    damage, not an error."""
     for path in sorted(paths):
         report.files.append(str(path))
-        with path.open("rb") as stream:
-            yield from read_stream(stream, report, str(path), os.path.getsize(path))
+        try:
+            stream = path.open("rb")
+        except OSError as error:
+            report.damage.append(Damage(str(path), 0, f"cannot open: {error.strerror or error}"))
+            continue
+        with stream:
+            yield from read_stream(stream, report, str(path))
 
 
 def decode_json(data: bytes) -> dict[str, Any] | None:
     try:
         value = json.loads(data)
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):
         return None
     return value if isinstance(value, dict) else None

@@ -18,7 +18,7 @@ import pydantic_core
 
 from schemas.keys import match_key
 from tools.replay.fast import Groups, TopicGroup
-from tools.replay.read import decode_json
+from tools.replay.read import ReadReport, decode_json
 
 ARROW = 0.6
 """Heading arrow length, m."""
@@ -90,8 +90,40 @@ def _window(group: TopicGroup, first: int, start: float | None, end: float | Non
     return [i for i, t in enumerate(group.log_time) if t >= lo and (hi is None or t <= hi)]
 
 
-def collect(groups: Groups, root: str = "fleet", start: float | None = None, end: float | None = None) -> Collected:
-    """Columns, goals and events from messages grouped by topic (``tools.replay.fast``)."""
+PARSE_ERRORS = (ValueError, TypeError, KeyError, AttributeError, IndexError, OverflowError)
+"""What a payload of the right JSON shape but the wrong types (a crafted or damaged record) raises below."""
+
+
+def validated(name: str, rows: list[dict[str, Any] | None]) -> tuple[list[dict[str, Any] | None], int]:
+    """``rows`` with every one that is not a valid message of its topic replaced by ``None``, and how many."""
+    from schemas.keys import KEY_TABLE
+
+    model = next((spec.model for spec in KEY_TABLE if spec.name == name), None)
+    if model is None:
+        return [None] * len(rows), len(rows)
+    out: list[dict[str, Any] | None] = []
+    bad = 0
+    for row in rows:
+        try:
+            out.append(model.model_validate(row).model_dump(by_alias=True) if row is not None else None)
+        except ValueError:  # pydantic's ValidationError is a ValueError
+            out.append(None)
+            bad += 1
+    return out, bad
+
+
+def collect(
+    groups: Groups,
+    root: str = "fleet",
+    start: float | None = None,
+    end: float | None = None,
+    report: ReadReport | None = None,
+) -> Collected:
+    """Columns, goals and events from messages grouped by topic (``tools.replay.fast``).
+
+    Rows are taken the fast way (one JSON parse, fields in C-level passes); a topic whose rows do not fit (a
+    crafted or damaged payload) is taken again with every row validated against its model, and the rows that
+    fail are skipped (counted in ``report.unusable``)."""
     out = Collected()
     first = min((g.log_time[0] for g in groups.values() if g.log_time), default=0)
     parsed: list[tuple[str, str, str, list[int], list[int], list[dict[str, Any] | None]]] = []
@@ -105,72 +137,123 @@ def collect(groups: Groups, root: str = "fleet", start: float | None = None, end
         data = group.data if keep is None else [group.data[i] for i in keep]
         if found.vehicle != "_":
             out.vehicles.add(found.vehicle)
-        parsed.append((found.spec.name, found.vehicle, f"/{root}/{found.vehicle}", log_time, publish, parse_all(data)))
+        rows = parse_all(data)
+        if report is not None:
+            report.unusable += sum(1 for r in rows if r is None)
+        parsed.append((found.spec.name, found.vehicle, f"/{root}/{found.vehicle}", log_time, publish, rows))
     steering: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for name, vehicle, _, log_time, _, rows in parsed:
-        if name == "feedback":
-            deltas = _field(rows, "delta")
-            if deltas is not None and None not in deltas:
-                steering[vehicle] = (np.asarray(log_time), np.asarray(deltas, dtype=float))
-                continue
-            ok = [(t, r["delta"]) for t, r in zip(log_time, rows, strict=True) if r and r.get("delta") is not None]
-            if ok:
-                steering[vehicle] = (np.array([t for t, _ in ok]), np.array([d for _, d in ok], dtype=float))
-    for name, vehicle, base, log_time, publish, rows in parsed:
-        if all(r is not None for r in rows):
-            times, good = log_time, rows
-            pubs = publish
-        else:
-            keep = [i for i, r in enumerate(rows) if r is not None]
-            times, good, pubs = [log_time[i] for i in keep], [rows[i] for i in keep], [publish[i] for i in keep]
-        if not good:
+    for index, (name, vehicle, base, log_time, publish, rows) in enumerate(parsed):
+        if name != "feedback":
             continue
-        stamps = _field(good, "stamp")
-        if stamps is None or None in stamps:
-            stamps = [r.get("stamp", p) for r, p in zip(good, pubs, strict=True)]  # type: ignore[union-attr]
-        if name in ("pose", "truth"):
-            col = out.columns[f"{base}/{name}"]
-            col.log_time, col.stamp = times, stamps
-            col.values["xy"] = np.stack([_floats(good, "x"), _floats(good, "y")], axis=1)
-            col.values["theta"] = _floats(good, "theta")
-            if name == "pose" and vehicle in steering:
-                t_fb, delta = steering[vehicle]
-                index = np.clip(np.searchsorted(t_fb, np.asarray(times), side="right") - 1, 0, len(delta) - 1)
-                col.values["delta"] = delta[index]
-        elif name in SCALARS:
-            for field_name in SCALARS[name]:
-                values = _field(good, field_name)
-                if values is None:
-                    values = [r.get(field_name) for r in good]  # type: ignore[union-attr]
-                sub = out.columns[f"{base}/{name}/{field_name}"]
-                if None not in values:
-                    sub.log_time, sub.stamp, sub.values["scalar"] = times, stamps, values
-                else:
-                    keep = [i for i, v in enumerate(values) if v is not None]
-                    sub.log_time = [times[i] for i in keep]
-                    sub.stamp = [stamps[i] for i in keep]
-                    sub.values["scalar"] = [values[i] for i in keep]
-            if name == "state":
-                for i in [i for i, r in enumerate(good) if r.get("reason")]:  # type: ignore[union-attr]
-                    r = good[i]
-                    assert r is not None
-                    out.event(base, times[i], stamps[i], f"mode {r.get('mode')}: {r['reason']}", "INFO")
-        elif name == "goal_status":
-            for t, stamp, r in zip(times, stamps, good, strict=True):
-                assert r is not None
-                _goal_event(out, base, t, stamp, r)
-        elif name == "estop":
-            for t, stamp, r in zip(times, stamps, good, strict=True):
-                assert r is not None
-                out.event(
-                    base,
-                    t,
-                    stamp,
-                    f"e-stop {'engaged' if r.get('engaged') else 'released'} by "
-                    f"{r.get('source')}: {r.get('reason', '')}",
-                    "WARN",
-                )
+        try:
+            steering[vehicle] = _steering(log_time, rows)
+        except PARSE_ERRORS:
+            checked, bad = validated(name, rows)
+            parsed[index] = (name, vehicle, base, log_time, publish, checked)
+            if report is not None:
+                report.unusable += bad
+            steering[vehicle] = _steering(log_time, checked)
+    for name, vehicle, base, log_time, publish, rows in parsed:
+        part = Collected()
+        try:
+            _topic(part, name, base, log_time, publish, rows, steering.get(vehicle))
+        except PARSE_ERRORS:
+            checked, bad = validated(name, rows)
+            if report is not None:
+                report.unusable += bad
+            part = Collected()
+            _topic(part, name, base, log_time, publish, checked, steering.get(vehicle))
+        _merge(out, part)
     return out
+
+
+def _merge(out: Collected, part: Collected) -> None:
+    """One topic's columns, goals and events (gathered apart, so a topic taken twice adds nothing twice)."""
+    out.columns.update(part.columns)
+    for mine, theirs in ((out.events, part.events), (out.goals, part.goals)):
+        for path, col in theirs.items():
+            into = mine[path]
+            into.log_time.extend(col.log_time)
+            into.stamp.extend(col.stamp)
+            for key, values in col.values.items():
+                into.values[key].extend(values)
+
+
+def _steering(log_time: list[int], rows: list[dict[str, Any] | None]) -> tuple[np.ndarray, np.ndarray]:
+    """(receive times, steering angles) of a truck's feedback, for the steered wheel drawn on its poses."""
+    deltas = _field(rows, "delta")
+    if deltas is not None and None not in deltas:
+        return np.asarray(log_time), np.asarray(deltas, dtype=float)
+    ok = [(t, r["delta"]) for t, r in zip(log_time, rows, strict=True) if r and r.get("delta") is not None]
+    return np.array([t for t, _ in ok], dtype=np.int64), np.array([d for _, d in ok], dtype=float)
+
+
+def _topic(
+    out: Collected,
+    name: str,
+    base: str,
+    log_time: list[int],
+    publish: list[int],
+    rows: list[dict[str, Any] | None],
+    steering: tuple[np.ndarray, np.ndarray] | None,
+) -> None:
+    """One topic's rows into ``out`` (raises one of ``PARSE_ERRORS`` on a row of the wrong types)."""
+    if all(r is not None for r in rows):
+        times, good = log_time, rows
+        pubs = publish
+    else:
+        keep = [i for i, r in enumerate(rows) if r is not None]
+        times, good, pubs = [log_time[i] for i in keep], [rows[i] for i in keep], [publish[i] for i in keep]
+    if not good:
+        return
+    stamps = _field(good, "stamp")
+    if stamps is None or None in stamps:
+        stamps = [r.get("stamp", p) for r, p in zip(good, pubs, strict=True)]  # type: ignore[union-attr]
+    stamps = np.asarray(stamps, dtype=np.int64).tolist()  # a stamp of the wrong type fails here, not in Rerun
+    if name in ("pose", "truth"):
+        col = Columns()
+        col.log_time, col.stamp = times, stamps
+        col.values["xy"] = np.stack([_floats(good, "x"), _floats(good, "y")], axis=1)
+        col.values["theta"] = _floats(good, "theta")
+        if name == "pose" and steering is not None and len(steering[1]):
+            t_fb, delta = steering
+            index = np.clip(np.searchsorted(t_fb, np.asarray(times), side="right") - 1, 0, len(delta) - 1)
+            col.values["delta"] = delta[index]
+        out.columns[f"{base}/{name}"] = col
+    elif name in SCALARS:
+        for field_name in SCALARS[name]:
+            values = _field(good, field_name)
+            if values is None:
+                values = [r.get(field_name) for r in good]  # type: ignore[union-attr]
+            sub = Columns()
+            if None not in values:
+                sub.log_time, sub.stamp = times, stamps
+                sub.values["scalar"] = np.asarray(values, dtype=np.float64)
+            else:
+                keep = [i for i, v in enumerate(values) if v is not None]
+                sub.log_time = [times[i] for i in keep]
+                sub.stamp = [stamps[i] for i in keep]
+                sub.values["scalar"] = np.asarray([values[i] for i in keep], dtype=np.float64)
+            out.columns[f"{base}/{name}/{field_name}"] = sub
+        if name == "state":
+            for i in [i for i, r in enumerate(good) if r.get("reason")]:  # type: ignore[union-attr]
+                r = good[i]
+                assert r is not None
+                out.event(base, times[i], stamps[i], f"mode {r.get('mode')}: {r['reason']}", "INFO")
+    elif name == "goal_status":
+        for t, stamp, r in zip(times, stamps, good, strict=True):
+            assert r is not None
+            _goal_event(out, base, t, stamp, r)
+    elif name == "estop":
+        for t, stamp, r in zip(times, stamps, good, strict=True):
+            assert r is not None
+            out.event(
+                base,
+                t,
+                stamp,
+                f"e-stop {'engaged' if r.get('engaged') else 'released'} by {r.get('source')}: {r.get('reason', '')}",
+                "WARN",
+            )
 
 
 def _goal_event(out: Collected, base: str, log_time: int, stamp: int, data: dict[str, Any]) -> None:
@@ -178,16 +261,17 @@ def _goal_event(out: Collected, base: str, log_time: int, stamp: int, data: dict
     if data.get("reason"):
         text += f": {data['reason']}"
     if data.get("error_position") is not None:
-        text += f" (error {data['error_position']:.3f} m, {data.get('error_heading') or 0.0:+.4f} rad)"
+        error_p, error_h = float(data["error_position"]), float(data.get("error_heading") or 0.0)
+        text += f" (error {error_p:.3f} m, {error_h:+.4f} rad)"
     level = {"aborted": "WARN", "canceled": "WARN", "succeeded": "INFO"}.get(data.get("state", ""), "DEBUG")
     out.event(base, log_time, stamp, text, level)
     if data.get("goal_x") is not None and data.get("state") in ("active", "accepted"):
         goal = out.goals[f"{base}/goal"]
         goal.log_time.append(log_time)
         goal.stamp.append(stamp)
-        goal.values["xy"].append((data["goal_x"], data["goal_y"]))
-        goal.values["theta"].append(data["goal_theta"])
-        goal.values["radius"].append(data.get("tolerance_position") or 0.05)
+        goal.values["xy"].append((float(data["goal_x"]), float(data["goal_y"])))
+        goal.values["theta"].append(float(data["goal_theta"]))
+        goal.values["radius"].append(float(data.get("tolerance_position") or 0.05))
 
 
 def blueprint(root: str = "fleet") -> Any:
