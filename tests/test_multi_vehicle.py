@@ -42,8 +42,8 @@ def test_one_process_per_service_serves_several_trucks(
         plc = spawn("plc", *(a for n in TRUCKS for a in ("--vehicle", n, "--port", servers[n].url)), *common)
         expected = {f"fleet/{n}/alive/{s}" for n in TRUCKS for s in ("controller", "plc")}
         wait_for(lambda: expected <= alive(zsession), 20, "every truck's controller and plc token")
-        wait_for(lambda: all(m.enabled for m in models.values()), 15, "every PLC enabled")
-        # Each truck gets its own goal and poses at its own distance: its own PLC sees its own speed.
+        # Each truck gets its own goal and poses at its own distance: its own PLC sees its own speed. (The
+        # drives are enabled by the first commands: no command, no enable edge.)
         for name in TRUCKS:
             goal = Goal(stamp=now_ns(), goal_id=f"g-{name}", vehicle=name, x=0.0, y=0.0, theta=0.0)
             replies = [r.ok for r in zsession.get(f"fleet/{name}/goal", payload=goal.to_json(), timeout=5) if r.ok]
@@ -56,6 +56,7 @@ def test_one_process_per_service_serves_several_trucks(
                               source="nav200")  # fmt: skip
                 zsession.put(f"fleet/{name}/pose", pose.to_json())
             time.sleep(0.1)
+        assert all(m.enabled for m in models.values())
         speeds = {name: speed_setpoint(models[name]) for name in TRUCKS}
         # v = k_v ρ cos α with k_v = 0.5 (experiment gains), saturated at 1 m/s.
         assert speeds == {name: pytest.approx(0.5 * distance[name], abs=0.002) for name in TRUCKS}, speeds

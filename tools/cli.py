@@ -13,7 +13,10 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import logging
+import os
 import sys
 from collections.abc import Sequence
 
@@ -81,5 +84,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
+def entry() -> None:
+    """The process's entry point (the ``forkfleet`` script, ``python -m tools.cli``): run the command, flush, and
+    leave without Python's interpreter finalisation.
+
+    Every command has closed its sessions, files and recordings by the time ``main`` returns. Zenoh's own
+    (native) threads may still be finishing a callback then; a native thread that asks for the GIL while Python
+    finalises is ended mid-call, which aborts the whole process (SIGABRT: a clean SIGTERM seen as a crash, under
+    CPU load). Leaving with ``os._exit`` skips only that finalisation."""
+    code = main()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a closed pipe: nothing left to say
+            stream.flush()
+    logging.shutdown()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
