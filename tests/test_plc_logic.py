@@ -156,9 +156,9 @@ def test_watchdog_trips_within_timeout_plus_one_cycle_and_stops_within_the_stopp
         position += model.applied[0] * 0.01
         if trip_seen is None and model.target_speed == 0.0:
             trip_seen = clock.now
-    assert trip_seen is not None and trip_seen - last_change <= 0.3 + 0.01 + 1e-9
+    assert trip_seen is not None and trip_seen - last_change <= PlcConfig().watchdog_timeout + 0.01 + 1e-9
     assert model.watchdog_tripped and not model.enabled and model.applied[0] == 0.0
-    assert position <= PlcConfig().motors.stopping_distance(1.0) + 1.0 * 0.31 + 0.01
+    assert position <= PlcConfig().motors.stopping_distance(1.0) + 1.0 * (PlcConfig().watchdog_timeout + 0.01) + 0.01
     # Latched: new heartbeats and enable do not move it; a reset alone does not either; reset + edge does.
     write(model, clock, Setpoints(enable=True, speed=1.0, heartbeat=heartbeat + 1), cycles=20)
     assert not model.enabled and model.feedback().status["watchdog_tripped"]
@@ -272,3 +272,24 @@ def test_cadence_follows_a_changing_command_rate() -> None:
     assert cadence.interval is not None and 0.05 <= cadence.interval < 0.052
     # A command stream that stopped: its expected time is long past, nothing is held.
     assert cadence.hold_until(5.0, 0.002) == 5.0
+
+
+def test_a_non_latching_plc_resumes_by_itself_which_is_why_the_service_must_not_trust_it() -> None:
+    """The emulator's other kind of PLC: a trip clears once its cause is gone and the drive runs whenever enable
+    is high, with no fresh edge (the plc service's sequencer drops enable on a fault for this reason)."""
+    clock = Clock()
+    model = PlcModel(PlcConfig(latching=False), clock=clock)
+    heartbeat = drive(model, clock, 0.5, 2.0)
+    assert model.enabled
+    for _ in range(40):  # the PC stops writing: the watchdog trips
+        clock.now += 0.01
+        model.step()
+    assert model.watchdog_tripped and not model.enabled
+    write(model, clock, Setpoints(enable=True, speed=0.5, heartbeat=heartbeat + 1), cycles=2)
+    assert not model.watchdog_tripped and model.enabled, "no reset, no edge: it simply resumed"
+    model.inject_fault(drive=True)
+    write(model, clock, Setpoints(enable=True, speed=0.5, heartbeat=heartbeat + 2), cycles=2)
+    assert not model.enabled
+    model.inject_fault(drive=False)
+    write(model, clock, Setpoints(enable=True, speed=0.5, heartbeat=heartbeat + 3), cycles=2)
+    assert model.enabled

@@ -199,7 +199,7 @@ def test_sigkill_while_driving_trips_the_watchdog_and_a_restart_does_not_move_th
             killed = time.monotonic()
             wait_for(lambda: model.target_speed == 0.0, 1.0, "the drive setpoint dropped by the watchdog")
             assert model.watchdog_tripped
-            assert model.trip_time is not None and model.trip_time - killed <= 0.31
+            assert model.trip_time is not None and model.trip_time - killed <= model.config.watchdog_timeout + 0.01
             wait_for(lambda: model.applied[0] == 0.0, 3, "standstill")
             feeder.join()
             restarted = start_service(spawn, router, server.url, [])

@@ -40,6 +40,11 @@ class PlcResponseError(PlcError):
         self.what = what
 
 
+class PlcStaleReplyError(PlcResponseError):
+    """A reply that answers an earlier request (its heartbeat echo is not the one just written): RTU carries no
+    transaction id, so a reply delayed past its timeout is taken for the next request's."""
+
+
 @dataclass(frozen=True)
 class PlcLinkConfig:
     url: str
@@ -58,6 +63,9 @@ class PlcLink:
     exchanges: int = 0
     failures: int = 0
     last_limited: list[str] = field(default_factory=list)
+    echoes: bool = False
+    """The PLC has echoed a heartbeat it was just sent: from then on a reply whose echo is another one is stale
+    (a PLC that does not echo, such as a plain register store, is never second-guessed)."""
 
     def open(self) -> None:
         c = self.config
@@ -136,8 +144,16 @@ class PlcLink:
             raise PlcResponseError("read feedback", str(error)) from error
 
     def exchange(self, setpoints: Setpoints) -> Feedback:
-        """One cycle's exchange: write setpoints and heartbeat, read status and measured values."""
+        """One cycle's exchange: write setpoints and heartbeat, read status and measured values.
+
+        ``PlcStaleReplyError`` when the reply echoes another heartbeat than this one, once the PLC echoes."""
         self.write(setpoints)
         feedback = self.read()
+        expected = setpoints.heartbeat % 65536
+        if feedback.heartbeat_echo == expected:
+            self.echoes = self.echoes or expected != 0  # a PLC that does not echo reads 0 throughout
+        elif self.echoes:
+            self.failures += 1
+            raise PlcStaleReplyError("read feedback", f"heartbeat echo {feedback.heartbeat_echo}, sent {expected}")
         self.exchanges += 1
         return feedback

@@ -2,8 +2,9 @@
 
 The rule that matters: the drive is enabled only by an edge that a *fresh command* asked for — a command that
 arrived after whatever last made the truck stop (the service starting, the link reopening, an exchange failing,
-the service stalling, a fault, an e-stop). So a PLC whose fault clears by itself, a link that comes back or a
-released e-stop never puts the truck back in motion on their own.
+the service stalling, a fault, an e-stop) — over a link that has been exchanging cleanly since. So a PLC whose
+fault clears by itself, a link that comes back (or works only now and then) or a released e-stop never puts the
+truck back in motion on their own.
 
 Phases::
 
@@ -59,17 +60,19 @@ class EnableSequencer:
         reset_requested: bool,
         command_at: float | None,
         now: float,
+        steady: bool = True,
     ) -> tuple[bool, bool]:
         """(enable, fault_reset) for this cycle.
 
         ``status``: the PLC's last status (None: not read yet); ``estop``: an e-stop hold is engaged;
         ``reset_requested``: an e-stop release is waiting to be acted on; ``command_at``: when the latest
-        accepted command arrived (monotonic s, None: none); ``now``: monotonic s.
+        accepted command arrived (monotonic s, None: none); ``now``: monotonic s; ``steady``: the link has
+        exchanged cleanly for a while (a link that fails now and then does not get the drive back).
         """
         faults = {name for name in LATCHED_FAULTS if status is not None and status.get(name, False)}
         if status is not None and status.get("enabled", False):
             self.echoes_enabled = True
-        fresh = command_at is not None and command_at > self.since
+        fresh = steady and command_at is not None and command_at > self.since
         held = now - self.since
         if estop:
             if self.phase != "latched":

@@ -26,7 +26,7 @@ from services.common.limits import PAPER_TRUCK, DriveLimits
 from services.common.runtime import ServiceRuntime
 from services.common.timer import LoopTimer
 from services.plc.gate import CommandCadence, CommandGate
-from services.plc.link import PlcError, PlcLink, PlcLinkConfig, PlcPortError
+from services.plc.link import PlcError, PlcLink, PlcLinkConfig, PlcPortError, PlcStaleReplyError
 from services.plc.registers import Feedback, Setpoints
 from services.plc.sequencer import EnableSequencer
 
@@ -44,6 +44,11 @@ class PlcServiceConfig:
     stall_limit: float = 0.2
     """s without a good exchange after which the drive needs a fresh enable edge (the PLC's watchdog may have
     tripped, and a PLC that does not latch would resume on its own)."""
+    steady_exchanges: int = 4
+    """Clean exchanges in a row after a failure before the drive may be enabled again ..."""
+    steady_time: float = 0.5
+    """... and s since the failure: a PLC whose replies come late answers some exchanges in time, by chance of
+    the timing, and RTU has no transaction id to tell a late reply from a timely one."""
     backoff_initial: float = 0.1
     backoff_max: float = 1.0
 
@@ -68,6 +73,9 @@ class ActuationService:
         """An e-stop release not yet acted on (the PLC's latched e-stop is reset, then a fresh command enables)."""
         self.sequencer = EnableSequencer()
         self.last_good_exchange: float | None = None
+        self.good_streak = 0
+        """Clean exchanges since the last failure (or since the link opened)."""
+        self.last_failure = -math.inf
         self.cadence = CommandCadence()
         self.exchange_time = 0.0
         """The last exchange's duration, s (how long a periodic exchange holds the link)."""
@@ -152,6 +160,12 @@ class ActuationService:
         finally:
             self._shutdown()
 
+    def _disarm(self, now: float, reason: str) -> None:
+        """Drop enable until a fresh command over a steady link asks for it again (called under the lock)."""
+        if self.sequencer.enabled:
+            log.info("%s: drive disarmed: %s", self.config.vehicle, reason)
+        self.sequencer.disarm(now, reason)
+
     def setpoints(self) -> tuple[Setpoints, SetpointReason]:
         """This cycle's control word and setpoints (zero unless a fresh command may be obeyed), and why."""
         now = self.clock()
@@ -161,15 +175,28 @@ class ActuationService:
                 and now - self.last_good_exchange > self.config.stall_limit
                 and self.sequencer.enabled
             ):
-                self.sequencer.disarm(now, f"no exchange for {now - self.last_good_exchange:.2f} s")
+                self._disarm(now, f"no exchange for {now - self.last_good_exchange:.2f} s")
                 self.runtime.health.count("stall_disarms")
             estop = self.estop.engaged
             speed, steer, gate_reason = self.gate.setpoints(now)
             status = self.last_feedback.status if self.last_feedback else None
-            retries = self.sequencer.retries
-            enable, fault_reset = self.sequencer.control(status, estop, self.release_pending, self.gate.received, now)
+            retries, phase_before = self.sequencer.retries, self.sequencer.phase
+            steady = (
+                self.good_streak >= self.config.steady_exchanges and now - self.last_failure >= self.config.steady_time
+            )
+            enable, fault_reset = self.sequencer.control(
+                status, estop, self.release_pending, self.gate.received, now, steady
+            )
             if self.sequencer.retries > retries:
                 self.runtime.health.count("enable_retries")
+            if self.sequencer.phase != phase_before:
+                log.info(
+                    "%s: drive %s → %s%s",
+                    self.config.vehicle,
+                    phase_before,
+                    self.sequencer.phase,
+                    f" ({self.sequencer.disarm_reason})" if self.sequencer.phase in ("standby", "latched") else "",
+                )
             if enable and not estop:
                 # Only now has the release been acted on: the PLC reported no latched fault and gets its edge.
                 # (Cleared earlier, a stale status could send the sequencer back to "latched" with no request.)
@@ -201,10 +228,12 @@ class ActuationService:
             self._lost(error)
             return None
         except PlcError as error:
-            health.count("exchange_failures")
+            health.count("stale_replies" if isinstance(error, PlcStaleReplyError) else "exchange_failures")
             log.debug("%s: %s", self.config.vehicle, error)
             with self._lock:
-                self.sequencer.disarm(self.clock(), "exchange failed")  # unconfirmed: zero until it is
+                self.good_streak = 0
+                self.last_failure = self.clock()
+                self._disarm(self.last_failure, f"exchange failed: {error}")  # unconfirmed: zero until it is
             return None
         now = self.clock()
         health.count("exchanges")
@@ -214,6 +243,7 @@ class ActuationService:
         with self._lock:
             self.last_feedback = feedback
             self.last_good_exchange = now
+            self.good_streak += 1
             epoch = self.gate.epoch
             holds = self.estop.names()
         self._publish(feedback, setpoints, reason, epoch, holds)
@@ -258,8 +288,9 @@ class ActuationService:
         if self.runtime.health.counters["port_opens"] > 1:
             self.runtime.health.count("reconnects")
         with self._lock:
-            self.sequencer.disarm(self.clock(), "link reopened")
+            self._disarm(self.clock(), "link reopened")
             self.last_good_exchange = None
+            self.good_streak = 0
         self._backoff = self.config.backoff_initial
         log.info("%s: PLC link open on %s", self.config.vehicle, self.config.link.url)
         return True
@@ -270,7 +301,7 @@ class ActuationService:
         self.link.close()
         with self._lock:
             self.last_feedback = None
-            self.sequencer.disarm(self.clock(), "link lost")
+            self._disarm(self.clock(), "link lost")
         self._next_attempt = self.clock() + self._backoff
         self._backoff = min(self.config.backoff_max, self._backoff * 2.0)
 

@@ -9,6 +9,10 @@ Latching rules, as on a real truck:
 - a trip drops the drive setpoint to zero (the motor ramps down at its braking limit) and disables the drive;
 - a trip stays latched until a fault-reset edge with its cause gone, and the truck moves again only after a
   fresh enable edge following the reset.
+
+With ``latching=False`` it is the other kind of PLC, the one the plc service must not trust: a fault clears as
+soon as its cause is gone and the drive runs whenever ``enable`` is high, edge or not. (Faults of the wire, such as
+replies held back, are ``sim.wire``'s.)
 """
 
 from __future__ import annotations
@@ -25,8 +29,10 @@ from sim.motors import MotorLimits, MotorState, motors_step
 @dataclass(frozen=True)
 class PlcConfig:
     register_map: RegisterMap = DEFAULT_MAP
-    watchdog_timeout: float = 0.3
+    watchdog_timeout: float = 0.25
+    """s without a heartbeat change before the drive trips (5 of the plc service's 50 ms cycles)."""
     motors: MotorLimits = field(default_factory=MotorLimits)
+    latching: bool = True
 
     @property
     def cycle(self) -> float:
@@ -123,8 +129,9 @@ class PlcModel:
                 self._trip(now, estop=True)
             if self.enabled and now - self.last_heartbeat_change > self.config.watchdog_timeout:
                 self._trip(now, estop=False)
-            if edge["fault_reset"]:
-                if self.watchdog_tripped and now - self.last_heartbeat_change <= self.config.watchdog_timeout:
+            heartbeat_fresh = now - self.last_heartbeat_change <= self.config.watchdog_timeout
+            if edge["fault_reset"] or not self.config.latching:
+                if self.watchdog_tripped and heartbeat_fresh:
                     self.watchdog_tripped = False
                 if self.estop_latched and not control["estop"]:
                     self.estop_latched = False
@@ -132,7 +139,7 @@ class PlcModel:
             latched = self.watchdog_tripped or self.estop_latched or self.drive_fault or self.steer_fault
             if not control["enable"] or latched:
                 self.enabled = False
-            elif edge["enable"] and self._reset_since_trip:
+            elif (edge["enable"] or not self.config.latching) and self._reset_since_trip:
                 self.enabled = True
 
             speed, steer = values["speed_setpoint"], values["steer_setpoint"]

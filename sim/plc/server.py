@@ -121,6 +121,7 @@ class PlcServer:
         port = self.modem.device_path if self.modem is not None else f"socket://{self.listen[0]}:{self.listen[1]}"  # type: ignore[index]
         device = self._device()
         self._stop.clear()
+        self._ready.clear()
 
         async def serve() -> None:
             # A pty carries bytes, not parity bits, and Linux refuses to reconfigure one set to even parity:

@@ -108,7 +108,11 @@ def sigkill() -> tuple[float, bool]:
                     )
                     session.put("fleet/bench-1/cmd", cmd.to_json())
 
-                _wait(lambda: model.enabled, 20, "the service enabling the drive")
+                end = time.monotonic() + 20.0
+                while not model.enabled and time.monotonic() < end:  # fresh commands make the enable edge
+                    send(0.0)
+                    time.sleep(0.1)
+                _wait(lambda: model.enabled, 1.0, "the service enabling the drive")
                 end = time.monotonic() + 4.0
                 while time.monotonic() < end:
                     send(1.0)
@@ -120,11 +124,13 @@ def sigkill() -> tuple[float, bool]:
                 delay = model.trip_time - killed
                 _wait(lambda: model.applied[0] == 0.0, 5.0, "standstill")
                 spawn("plc", "--vehicle", "bench-1", "--port", server.url, "--connect", endpoint)
+                time.sleep(3.0)  # restarted, no command since: the trip is held, nothing moves
+                still = model.applied[0] == 0.0 and not model.enabled and model.watchdog_tripped
                 end = time.monotonic() + 3.0
-                while time.monotonic() < end:
+                while time.monotonic() < end and model.applied[0] < 0.2:  # fresh commands resume the drive
                     send(1.0)
                     time.sleep(0.1)
-                still = model.applied[0] == 0.0 and not model.enabled
+                still = still and model.applied[0] >= 0.2
     finally:
         for proc in procs:
             if proc.poll() is None:
@@ -161,8 +167,9 @@ def exchange(count: int) -> tuple[float, float]:
 def run(args: argparse.Namespace) -> BenchReport:
     report = BenchReport("plc")
     trip, rolled, documented = watchdog()
+    timeout = PlcModel().config.watchdog_timeout
     report.figures["watchdog_to_zero_setpoint"] = Figure(
-        trip * 1e3, "ms", target="<= 300 ms + one 10 ms cycle", met=trip <= 0.31 + 1e-6
+        trip * 1e3, "ms", target=f"<= {timeout * 1e3:.0f} ms + one 10 ms cycle", met=trip <= timeout + 0.01 + 1e-6
     )
     report.figures["watchdog_rolled_distance"] = Figure(
         rolled,
@@ -174,8 +181,12 @@ def run(args: argparse.Namespace) -> BenchReport:
     )
     try:
         delay, still = sigkill()
-        report.figures["sigkill_to_zero_setpoint"] = Figure(delay * 1e3, "ms", target="<= 310 ms", met=delay <= 0.31)
-        report.figures["restart_keeps_truck_still"] = Figure(float(still), "bool", target="1 (true)", met=still)
+        report.figures["sigkill_to_zero_setpoint"] = Figure(
+            delay * 1e3, "ms", target=f"<= {timeout * 1e3 + 10:.0f} ms", met=delay <= timeout + 0.01
+        )
+        report.figures["restart_waits_for_fresh_commands"] = Figure(
+            float(still), "bool", target="1 (still until commanded, then driving)", met=still
+        )
     except RuntimeError as error:
         report.figures["sigkill_to_zero_setpoint"] = Figure(None, "ms", met=False, why=str(error))
     median, wire = exchange(args.plc_exchanges)
@@ -188,7 +199,7 @@ def run(args: argparse.Namespace) -> BenchReport:
         met=median / wire <= 1.5,
     )
     report.notes.append(
-        f"documented stopping distance from 1 m/s: watchdog 0.3 s × 1 m/s + v²/(2 × "
+        f"documented stopping distance from 1 m/s: watchdog {PlcModel().config.watchdog_timeout:g} s × 1 m/s + v²/(2 × "
         f"{PlcModel().config.motors.drive_decel} m/s²) = {documented:.2f} m"
     )
     return report
