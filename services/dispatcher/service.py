@@ -53,7 +53,9 @@ from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, MissionR
 
 log = logging.getLogger(__name__)
 TICK = 0.1
-ESTOP_REPEAT = 1.0
+ESTOP_REPEAT = 0.25
+"""s between repeats of a held e-stop: a release forged in the dispatcher's name is undone within this (until
+the bus authenticates senders, nothing else can tell it from the real one)."""
 FORWARD_TIMEOUT = 2.0
 HOLD = "dispatcher"
 """The name of the dispatcher's e-stop hold on every truck it stops."""
@@ -205,8 +207,10 @@ class DispatcherService:
         return self._forward(goal.model_copy(update={"vehicle": vehicle}))
 
     def _choose(self, target: str, x: float, y: float) -> str | bytes:
+        with self._estop_lock:
+            held = set(self.estops)
         if target == "any":
-            vehicle = self.fleet.nearest_idle(x, y)
+            vehicle = self.fleet.nearest_idle(x, y, exclude=held)
             if vehicle is None:
                 online = [v for v, i in self.fleet.vehicles.items() if i.online]
                 text = "no idle truck" + (f" (online: {', '.join(online)})" if online else " online")
@@ -218,6 +222,8 @@ class DispatcherService:
         if not info.online:
             missing = sorted({"localisation", "controller", "plc"} - info.services)
             return self._refuse("vehicle_offline", f"vehicle {target} is offline: {', '.join(missing)} not alive")
+        if target in held:
+            return self._refuse("estop_held", f"vehicle {target} is e-stopped by the dispatcher: release it first")
         return target
 
     def _forward(self, goal: Goal) -> bytes:

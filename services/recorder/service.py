@@ -135,7 +135,17 @@ class Recorder:
         if self._file is not None:
             with contextlib.suppress(OSError):  # the data after the last flush is what the fault cost
                 self._file.close()
+            self._drop_if_empty(path)
         self._writer, self._file = None, None
+
+    def _drop_if_empty(self, path: Path) -> None:
+        """An abandoned part with not even its header on disk is no recording: remove it (a disk that stays full
+        would otherwise collect an empty file per retry)."""
+        with contextlib.suppress(OSError):
+            if path.is_file() and path.stat().st_size < len(b"\x89MCAP0\r\n"):
+                path.unlink()
+                if self.files and self.files[-1] == path:
+                    self.files.pop()
 
     def _try_open(self) -> bool:
         """Start a part; after a fault, retry no more often than ``retry_period``. False while faulted."""
