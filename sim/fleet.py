@@ -10,6 +10,8 @@ import json
 import logging
 import math
 import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,8 +47,10 @@ class VehicleSpec:
     start: tuple[float, float, float]
     nav200: EmulatorConfig = field(default_factory=EmulatorConfig)
     disturbance: InputDisturbance = field(default_factory=InputDisturbance)
-    watchdog: float = 0.3
+    watchdog: float = 0.25
     line_rate: int | None = 19200
+    latching: bool = True
+    """False: the PLC clears its faults by itself and needs no enable edge (``sim.plc.model``)."""
 
 
 @dataclass
@@ -80,8 +84,9 @@ class FleetScenario:
                     start,
                     nav200=EmulatorConfig(**row.get("nav200", {"seed": i})),
                     disturbance=InputDisturbance(**row.get("disturbance", {})),
-                    watchdog=float(row.get("watchdog", 0.3)),
+                    watchdog=float(row.get("watchdog", 0.25)),
                     line_rate=row.get("line_rate", 19200),
+                    latching=bool(row.get("latching", True)),
                 )
             )
         return cls(specs, **data)
@@ -103,7 +108,7 @@ class SimVehicle:
         self.wheelbase = wheelbase
         self.rng = rng
         self.lock = threading.Lock()
-        self.plc = PlcModel(PlcConfig(watchdog_timeout=spec.watchdog))
+        self.plc = PlcModel(PlcConfig(watchdog_timeout=spec.watchdog, latching=spec.latching))
         self.nav200 = Nav200Emulator(spec.nav200, pose_source=self.pose)
         self.nav_link = TcpLink(lambda: Nav200Session(self.nav200, line_rate=spec.line_rate), host, nav_port)
         self.plc_server = PlcServer(self.plc, listen=(host, plc_port), loop=loop, run_cycle=False)
@@ -113,6 +118,11 @@ class SimVehicle:
     def pose(self) -> tuple[float, float, float]:
         with self.lock:
             return self.x, self.y, self.theta
+
+    def place(self, x: float, y: float, theta: float) -> None:
+        """Put the truck somewhere else (a test or a bench moving it between runs, as by hand)."""
+        with self.lock:
+            self.x, self.y, self.theta = x, y, theta
 
     def start(self) -> None:
         self.nav_link.start()
@@ -162,8 +172,11 @@ class SimVehicle:
 
 
 class SimFleet:
-    def __init__(self, scenario: FleetScenario) -> None:
+    def __init__(self, scenario: FleetScenario, probe: Callable[[SimVehicle, float], None] | None = None) -> None:
         self.scenario = scenario
+        self.probe = probe
+        """Called after every 10 ms step of every truck, with the step's monotonic time (a bench watching the
+        PLC's setpoint and the plant)."""
         self.loop = EventLoopThread()
         rng = np.random.default_rng(scenario.seed)
         self.vehicles = [
@@ -195,6 +208,8 @@ class SimFleet:
         while not self._stop.is_set():
             for vehicle in self.vehicles:
                 vehicle.step()
+                if self.probe is not None:
+                    self.probe(vehicle, time.monotonic())
             timer.wait()
             self.overruns = timer.overruns
 

@@ -100,8 +100,9 @@ def parse_metadata(body: bytes) -> Metadata:
     return record
 
 
-def read_buffer(buf: Buffer, report: ReadReport, name: str) -> Iterator[Record]:
-    """Messages of one file in memory, in file order (damage, truncation and loss noted in ``report``)."""
+def read_buffer(buf: Buffer, report: ReadReport, name: str, include_invalid: bool = False) -> Iterator[Record]:
+    """Messages of one file in memory, in file order (damage, truncation and loss noted in ``report``);
+    ``include_invalid``: also those the recorder flagged as failing their schema (evidence, to count)."""
     framer = Framer(buf, name)
     channels: dict[int, Channel] = {}
     for body in framer.summary_records():
@@ -121,7 +122,8 @@ def read_buffer(buf: Buffer, report: ReadReport, name: str) -> Iterator[Record]:
                 return None
             if channel.metadata.get(INVALID_FLAG) == "true":
                 report.invalid += 1
-                return None
+                if not include_invalid:
+                    return None
             report.messages += 1
             return Record(channel.topic, fields[1], fields[2], fields[3])
         try:
@@ -145,18 +147,20 @@ def read_buffer(buf: Buffer, report: ReadReport, name: str) -> Iterator[Record]:
     report.absorb(name, framer.report)
 
 
-def read_stream(stream: IO[bytes], report: ReadReport, name: str, size: int | None = None) -> Iterator[Record]:
+def read_stream(
+    stream: IO[bytes], report: ReadReport, name: str, size: int | None = None, include_invalid: bool = False
+) -> Iterator[Record]:
     """Messages of one MCAP stream, in file order; a truncated or damaged part is noted in ``report``, not
     raised. ``size`` is accepted for callers that know it (the stream is read whole either way)."""
     buf = load(stream)
     try:
-        yield from read_buffer(buf, report, name)
+        yield from read_buffer(buf, report, name, include_invalid)
     finally:
         if not isinstance(buf, bytes):
             buf.close()
 
 
-def read_files(paths: Iterable[Path], report: ReadReport) -> Iterator[Record]:
+def read_files(paths: Iterable[Path], report: ReadReport, include_invalid: bool = False) -> Iterator[Record]:
     """Every part, ordered by name (parts are named by their start time); a file that cannot be opened is
     damage, not an error."""
     for path in sorted(paths):
@@ -167,7 +171,7 @@ def read_files(paths: Iterable[Path], report: ReadReport) -> Iterator[Record]:
             report.damage.append(Damage(str(path), 0, f"cannot open: {error.strerror or error}"))
             continue
         with stream:
-            yield from read_stream(stream, report, str(path))
+            yield from read_stream(stream, report, str(path), include_invalid=include_invalid)
 
 
 def decode_json(data: bytes) -> dict[str, Any] | None:
