@@ -109,7 +109,9 @@ class SimVehicle:
         self.rng = rng
         self.lock = threading.Lock()
         self.plc = PlcModel(PlcConfig(watchdog_timeout=spec.watchdog, latching=spec.latching))
-        self.nav200 = Nav200Emulator(spec.nav200, pose_source=self.pose)
+        self.sensor_offset = (0.0, 0.0, 0.0)
+        """Added to what the NAV200 sees (a sensor that jumps: a fault to inject); the plant is not moved."""
+        self.nav200 = Nav200Emulator(spec.nav200, pose_source=self.sensed_pose)
         self.nav_link = TcpLink(lambda: Nav200Session(self.nav200, line_rate=spec.line_rate), host, nav_port)
         self.plc_server = PlcServer(self.plc, listen=(host, plc_port), loop=loop, run_cycle=False)
         self.disturbance = (0.0, 0.0, 0.0)
@@ -118,6 +120,11 @@ class SimVehicle:
     def pose(self) -> tuple[float, float, float]:
         with self.lock:
             return self.x, self.y, self.theta
+
+    def sensed_pose(self) -> tuple[float, float, float]:
+        x, y, theta = self.pose()
+        dx, dy, dtheta = self.sensor_offset
+        return x + dx, y + dy, float(wrap_angle(theta + dtheta))
 
     def place(self, x: float, y: float, theta: float) -> None:
         """Put the truck somewhere else (a test or a bench moving it between runs, as by hand)."""

@@ -98,6 +98,10 @@ def _set_nav(attribute: str, value: float) -> Callable[[FaultLab], None]:
     return lambda lab: setattr(lab.truck.nav200.config, attribute, value)
 
 
+def _set_offset(offset: tuple[float, float, float]) -> Callable[[FaultLab], None]:
+    return lambda lab: setattr(lab.truck, "sensor_offset", offset)
+
+
 def _set_plc_delay(value: float) -> Callable[[FaultLab], None]:
     return lambda lab: setattr(lab.plc_wire, "reply_delay", value)
 
@@ -155,6 +159,7 @@ def outage_faults() -> list[Fault]:
         _nav("low quality", lambda lab: lab.truck.nav200.low_quality(1.5), lambda lab: None),
         _nav("port closed and reopened", lambda lab: lab.truck.nav_link.stop(), _reopen_nav),
         _nav("replies delayed past the timeout", _set_nav("latency", 0.5), _set_nav("latency", 0.0)),
+        _nav("pose jumps 3 m", _set_offset((3.0, 0.0, 0.0)), _set_offset((0.0, 0.0, 0.0))),
         Fault("PLC port closed and reopened", lambda lab: lab.plc_wire.stop(), _reopen_plc),
         Fault("PLC replies delayed past the timeout", _set_plc_delay(0.2), _set_plc_delay(0.0)),
         Fault("bus flood", _FLOOD.start, _FLOOD.end, expect_stop=False),

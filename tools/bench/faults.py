@@ -5,8 +5,9 @@ recording lost (seen by the lab's own subscriber, missing from the recorder's fi
 
 The faults: SIGKILL and SIGSTOP of every process (router, localisation, controller, plc, dispatcher, recorder;
 a killed one is restarted as ``forkfleet up`` would), a router restart, the NAV200 silent, answering with error
-telegrams, with low quality, its port closed and reopened, its replies delayed past the driver's timeout; the
-PLC's port closed and reopened and its replies delayed; a bus flood; forged commands and a forged release.
+telegrams, with low quality, its port closed and reopened, its replies delayed past the driver's timeout, its pose
+jumping 3 m; the PLC's port closed and reopened and its replies delayed; a bus flood; forged commands and a forged
+release.
 """
 
 from __future__ import annotations
