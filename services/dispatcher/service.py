@@ -1,6 +1,6 @@
 """The dispatcher: knows the fleet from liveliness tokens and status topics, assigns goals (``any`` → the nearest
 idle truck), queues them per vehicle, runs missions, re-plans when a truck goes offline, holds e-stops (and
-republishes them at 1 Hz), and answers the CLI on ``<root>/_/dispatcher/*``.
+republishes them every 0.25 s, ``estops``), and answers the CLI on ``<root>/_/dispatcher/*``.
 
 Every request carries its age (``max_age``): one the CLI has stopped waiting for is refused, never acted on late.
 Every refusal is counted in ``Health``; every state it keeps per truck is bounded.
@@ -19,7 +19,6 @@ from schemas import (
     ControllerState,
     DispatchReply,
     DispatchRequest,
-    EStop,
     FleetStatus,
     Goal,
     GoalCancel,
@@ -49,16 +48,12 @@ from schemas.keys import (
 )
 from services.common.requests import request_age_refusal
 from services.common.runtime import ServiceRuntime
+from services.dispatcher.estops import HeldEStops
 from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, MissionRun, VehicleInfo
 
 log = logging.getLogger(__name__)
 TICK = 0.1
-ESTOP_REPEAT = 0.25
-"""s between repeats of a held e-stop: a release forged in the dispatcher's name is undone within this (until
-the bus authenticates senders, nothing else can tell it from the real one)."""
 FORWARD_TIMEOUT = 2.0
-HOLD = "dispatcher"
-"""The name of the dispatcher's e-stop hold on every truck it stops."""
 
 
 def reply(accepted: bool, reason: str = "", **fields: Any) -> bytes:
@@ -70,10 +65,7 @@ class DispatcherService:
         self.runtime = runtime
         self.clock = clock
         self.fleet = FleetState()
-        self.estops: set[str] = set()
-        self._estop_lock = threading.Lock()
-        """Held e-stops change and are published under this lock, so a 1 Hz repeat never follows a release."""
-        self.last_estop_sent = 0.0
+        self.estops = HeldEStops(lambda vehicle, message: self.runtime.publish(ESTOP, message, vehicle=vehicle))
         self._lock = threading.RLock()
 
     # -- wiring ------------------------------------------------------------------------------------------------
@@ -207,8 +199,7 @@ class DispatcherService:
         return self._forward(goal.model_copy(update={"vehicle": vehicle}))
 
     def _choose(self, target: str, x: float, y: float) -> str | bytes:
-        with self._estop_lock:
-            held = set(self.estops)
+        held = self.estops.held()
         if target == "any":
             vehicle = self.fleet.nearest_idle(x, y, exclude=held)
             if vehicle is None:
@@ -324,10 +315,7 @@ class DispatcherService:
                     info = self.fleet.get(vehicle)
                     info.queue.clear()
                     info.mission = None
-        with self._estop_lock:
-            for vehicle in targets:
-                (self.estops.add if engaged else self.estops.discard)(vehicle)
-                self._publish_estop(vehicle, engaged, request.reason or f"{request.action} by {request.source}")
+        self.estops.set(targets, engaged, request.reason or f"{request.action} by {request.source}")
         return reply(True, f"e-stop {'engaged' if engaged else 'released'}", vehicles=targets)
 
     def _cancel(self, request: DispatchRequest) -> bytes:
@@ -376,15 +364,7 @@ class DispatcherService:
             self._send_step(vehicle)
         for goal in to_send:
             self._forward(goal)
-        if now - self.last_estop_sent >= ESTOP_REPEAT:
-            self.last_estop_sent = now
-            with self._estop_lock:
-                for vehicle in sorted(self.estops):
-                    self._publish_estop(vehicle, True, "held by the dispatcher")
-
-    def _publish_estop(self, vehicle: str, engaged: bool, reason: str) -> None:
-        message = EStop(stamp=now_ns(), vehicle=vehicle, engaged=engaged, source=HOLD, reason=reason)
-        self.runtime.publish(ESTOP, message, vehicle=vehicle)
+        self.estops.repeat(now)
 
     def _offline(self, vehicle: str, service: str) -> None:
         """A truck lost an onboard service: its goal fails; a mission moves to the nearest idle truck."""

@@ -22,7 +22,7 @@ from mcap.records import Channel
 
 from services.recorder.writer import INVALID_FLAG
 from tools.replay.frames import CHUNK_DATA, HEADER, Damage, Framer, load, message_fields
-from tools.replay.read import ReadReport, parse_channel, parse_metadata
+from tools.replay.read import ReadReport, open_parts, parse_channel, parse_metadata
 
 _MESSAGE = struct.Struct("<QHIQQ")
 """A message record after its opcode byte: length, channel id, sequence, log time, publish time."""
@@ -155,13 +155,6 @@ def read_stream_grouped(
 def read_grouped(paths: Iterable[Path], report: ReadReport, vehicle: str | None = None, root: str = "fleet") -> Groups:
     """Every part (ordered by name), messages grouped by topic in file order."""
     groups: Groups = {}
-    for path in sorted(paths):
-        report.files.append(str(path))
-        try:
-            stream = path.open("rb")
-        except OSError as error:
-            report.damage.append(Damage(str(path), 0, f"cannot open: {error.strerror or error}"))
-            continue
-        with stream:
-            read_stream_grouped(stream, groups, report, str(path), vehicle=vehicle, root=root)
+    for name, stream in open_parts(paths, report):
+        read_stream_grouped(stream, groups, report, name, vehicle=vehicle, root=root)
     return groups

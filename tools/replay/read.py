@@ -160,9 +160,9 @@ def read_stream(
             buf.close()
 
 
-def read_files(paths: Iterable[Path], report: ReadReport, include_invalid: bool = False) -> Iterator[Record]:
-    """Every part, ordered by name (parts are named by their start time); a file that cannot be opened is
-    damage, not an error."""
+def open_parts(paths: Iterable[Path], report: ReadReport) -> Iterator[tuple[str, IO[bytes]]]:
+    """Each part open, ordered by name (parts are named by their start time); a file that cannot be opened is
+    damage, not an error. Each stream is closed when the next is asked for."""
     for path in sorted(paths):
         report.files.append(str(path))
         try:
@@ -171,7 +171,13 @@ def read_files(paths: Iterable[Path], report: ReadReport, include_invalid: bool 
             report.damage.append(Damage(str(path), 0, f"cannot open: {error.strerror or error}"))
             continue
         with stream:
-            yield from read_stream(stream, report, str(path), include_invalid=include_invalid)
+            yield str(path), stream
+
+
+def read_files(paths: Iterable[Path], report: ReadReport, include_invalid: bool = False) -> Iterator[Record]:
+    """Every part's messages, in order (see ``open_parts``)."""
+    for name, stream in open_parts(paths, report):
+        yield from read_stream(stream, report, name, include_invalid=include_invalid)
 
 
 def decode_json(data: bytes) -> dict[str, Any] | None:
