@@ -6,8 +6,8 @@
 - a fault that must not stop the truck (dispatcher, recorder, a flood): the goal goes on;
 - forged commands act for at most the command timeout and never lock the controller out; a forged release moves
   nothing;
-- after all of them, the recording lacks only what the recorder itself could not receive (its own outage, and the
-  moments around a router restart).
+- after all of them, the recording lacks only what the recorder itself could not receive (its own outage, the
+  moments around a router restart, what a flood made the router drop).
 """
 
 from __future__ import annotations
@@ -73,7 +73,8 @@ def test_the_recording_lost_only_what_the_recorder_could_not_receive(lab: FaultL
         if outcome.fault == "SIGKILL recorder":
             # Its own outage is lost; of what it had received, at most about a second (it flushes every second).
             assert outcome.lost_seconds is not None and outcome.lost_seconds <= 1.2, row(outcome)
-        elif "router" not in outcome.fault:
+        elif "router" not in outcome.fault and outcome.fault != "bus flood":
             # (Across a router restart the lab's session and the recorder's reconnect at different moments: what
-            # one saw and the other missed is the fleet recording's gap, which only an onboard recorder closes.)
+            # one saw and the other missed is the fleet recording's gap, which only an onboard recorder closes.
+            # A flood fills the router's queues, which drop by design.)
             assert outcome.lost == 0, row(outcome)
