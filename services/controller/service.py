@@ -301,11 +301,10 @@ class ControllerService:
             delta=cmd.delta,
             mode=cmd.mode,
             goal_id=out.goal_id,
-            reason=out.reason or self.notice or "",
+            reason=out.reason if self.notice is None else f"{self.notice}; {out.reason}".strip("; "),
             epoch=self.epoch,
         )
-        if not out.reason:
-            self.notice = None
+        self.notice = None
         self.runtime.publish(STATE, state)
         self._publish_statuses(statuses)
 
