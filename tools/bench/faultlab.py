@@ -177,6 +177,13 @@ class FaultLab:
 
     # -- lifecycle -------------------------------------------------------------------------------------------------
     def __enter__(self) -> FaultLab:
+        try:
+            return self._start()
+        except BaseException:
+            self.__exit__()  # a lab that did not come up leaves no process behind
+            raise
+
+    def _start(self) -> FaultLab:
         import zenoh
 
         (self.folder / "controller.json").write_text(
