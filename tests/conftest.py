@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -14,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from services.common.zenoh_config import client_config, free_port
+from services.common.zenoh_config import client_config, free_port, free_port_block
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -99,3 +100,84 @@ def zsession(router: str) -> Iterator[Any]:
     session = zenoh.open(client_config(router))
     yield session
     session.close()
+
+
+@pytest.fixture(scope="session")
+def stack_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A short real stack run: forklift-2 reverses onto a goal behind it (robust), forklift-1 drives ahead."""
+    out = tmp_path_factory.mktemp("stack")
+    scenario = out / "scenario.json"
+    scenario.write_text(
+        json.dumps(
+            {"vehicles": [{"vehicle": "forklift-1", "start": [0, 0, 0]}, {"vehicle": "forklift-2", "start": [0, 6, 0]}]}
+        )
+    )
+    router = f"tcp/127.0.0.1:{free_port()}"
+    config = out / "site.json"
+    config.write_text(
+        json.dumps(
+            {
+                "vehicles": ["forklift-1", "forklift-2"],
+                "router": router,
+                "base_port": free_port_block(8),
+                "scenario": str(scenario),
+            }
+        )
+    )
+    log = (out / "up.log").open("wb")
+    up = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tools.cli",
+            "up",
+            "--config",
+            str(config),
+            "--record",
+            str(out / "rec"),
+            "--logs",
+            str(out / "logs"),
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    try:
+        wait_for(lambda: b"fleet up in" in (out / "up.log").read_bytes(), 60, "the stack")
+        # The heading the laws leave at rest after reversing is still open (issue 3): the goal behind asks 0.2 rad.
+        for vehicle, pose_arg, controller, tolerance in (
+            ("forklift-2", "--pose=-2,6,0", "robust", "--tolerance=0.08,0.2"),
+            ("forklift-1", "--pose=2.5,0.4,0", "hybrid", "--tolerance=0.08,0.08"),
+        ):
+            goal = subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "tools.cli",
+                    "goal",
+                    vehicle,
+                    pose_arg,
+                    tolerance,
+                    "--controller",
+                    controller,
+                    "--wait",
+                    "--wait-timeout",
+                    "90",
+                    "--connect",
+                    router,
+                    "--id",
+                    f"rec-{vehicle}",
+                ],
+                capture_output=True,
+                text=True,
+                check=False,
+            )
+            assert goal.returncode == 0, f"{goal.stdout[-1500:]}\n{goal.stderr[-1500:]}"
+        time.sleep(1.0)
+    finally:
+        import os
+
+        os.killpg(up.pid, signal.SIGINT)
+        up.wait(30)
+        log.close()
+    return out / "rec"

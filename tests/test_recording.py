@@ -17,9 +17,8 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import Pose2D
-from services.common.zenoh_config import free_port_block
 from services.recorder.writer import INVALID_FLAG, RecordingWriter, stamp_of
-from tests.conftest import Process, free_port, wait_for
+from tests.conftest import Process
 from tools import cli
 from tools.replay.fast import Groups, read_stream_grouped
 from tools.replay.read import ReadReport, read_files, read_stream
@@ -124,7 +123,7 @@ def test_the_fast_grouped_reader_reads_an_unchunked_file() -> None:
     read_stream_grouped(io.BytesIO(buffer.getvalue()), groups, report, "f")
     group = groups["fleet/forklift-1/pose"]
     assert group.data == [pose(i) for i in range(5)] and group.log_time == [10, 11, 12, 13, 14]
-    assert group.publish_time == [20, 21, 22, 23, 24] and report.messages == 5 and not report.truncated
+    assert report.messages == 5 and not report.truncated
 
 
 def start_recorder(spawn: Callable[..., Process], router: str, out: Path, *extra: str) -> Process:
@@ -231,89 +230,9 @@ def test_rotated_parts_replay_as_one(
         if line.startswith("Chunk(") and " - /" in line:  # an entity's rows may span several chunks
             entity = line.rsplit(" - ", 2)[1]
             rows[entity] = rows.get(entity, 0) + int(line.split(" with ")[1].split()[0])
-    assert rows["/fleet/forklift-1/pose"] == 700 and rows["/fleet/forklift-1/pose/heading"] == 700
-    assert rows["/fleet/forklift-1/pose/path"] == 1
-
-
-@pytest.fixture(scope="module")
-def stack_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A short real stack run: forklift-2 reverses onto a goal behind it (robust), forklift-1 drives ahead."""
-    out = tmp_path_factory.mktemp("stack")
-    scenario = out / "scenario.json"
-    scenario.write_text(
-        json.dumps(
-            {"vehicles": [{"vehicle": "forklift-1", "start": [0, 0, 0]}, {"vehicle": "forklift-2", "start": [0, 6, 0]}]}
-        )
-    )
-    router = f"tcp/127.0.0.1:{free_port()}"
-    config = out / "site.json"
-    config.write_text(
-        json.dumps(
-            {
-                "vehicles": ["forklift-1", "forklift-2"],
-                "router": router,
-                "base_port": free_port_block(8),
-                "scenario": str(scenario),
-            }
-        )
-    )
-    log = (out / "up.log").open("wb")
-    up = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "tools.cli",
-            "up",
-            "--config",
-            str(config),
-            "--record",
-            str(out / "rec"),
-            "--logs",
-            str(out / "logs"),
-        ],
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
-    try:
-        wait_for(lambda: b"fleet up in" in (out / "up.log").read_bytes(), 60, "the stack")
-        # The heading the laws leave at rest after reversing is still open (issue 3): the goal behind asks 0.2 rad.
-        for vehicle, pose_arg, controller, tolerance in (
-            ("forklift-2", "--pose=-2,6,0", "robust", "--tolerance=0.08,0.2"),
-            ("forklift-1", "--pose=2.5,0.4,0", "hybrid", "--tolerance=0.08,0.08"),
-        ):
-            goal = subprocess.run(
-                [
-                    sys.executable,
-                    "-m",
-                    "tools.cli",
-                    "goal",
-                    vehicle,
-                    pose_arg,
-                    tolerance,
-                    "--controller",
-                    controller,
-                    "--wait",
-                    "--wait-timeout",
-                    "90",
-                    "--connect",
-                    router,
-                    "--id",
-                    f"rec-{vehicle}",
-                ],
-                capture_output=True,
-                text=True,
-                check=False,
-            )
-            assert goal.returncode == 0, f"{goal.stdout[-1500:]}\n{goal.stderr[-1500:]}"
-        time.sleep(1.0)
-    finally:
-        import os
-
-        os.killpg(up.pid, signal.SIGINT)
-        up.wait(30)
-        log.close()
-    return out / "rec"
+    assert rows["/fleet/forklift-1/pose"] == 700
+    assert rows["/fleet/forklift-1/pose/sensor"] == 700 + 1  # + its static style
+    assert rows["/fleet/forklift-1/path"] == 1
 
 
 @pytest.mark.timeout(240)

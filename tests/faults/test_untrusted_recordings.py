@@ -19,7 +19,7 @@ from tools import cli
 from tools.replay.fast import Groups, read_stream_grouped
 from tools.replay.frames import CHUNK_DATA, MAGIC, Framer, decompress_chunk, inner_records
 from tools.replay.read import ReadReport, read_buffer
-from tools.replay.rerun_out import collect
+from tools.replay.view import collect
 
 VEHICLES = ("forklift-1", "forklift-2")
 T0 = 1_800_000_000_000_000_000
@@ -206,12 +206,10 @@ def test_crafted_payloads_are_skipped_and_counted_by_every_reader(tmp_path: Path
     _, records, groups = read_everything(data)
     assert len(records) == len(ROWS) + 12
     fast = ReadReport()
-    collected = collect(groups, report=fast)
+    fleet = collect(groups, report=fast)
     assert fast.unusable >= 10
-    assert "/fleet/forklift-1/pose" in collected.columns
-    assert len(collected.columns["/fleet/forklift-1/pose"].log_time) == len(
-        [r for r in ROWS if r[0] == "fleet/forklift-1/pose"]
-    )
+    poses = fleet.trucks["forklift-1"].topics["pose"]
+    assert len(poses) == len([r for r in ROWS if r[0] == "fleet/forklift-1/pose"])
 
 
 @pytest.mark.parametrize("case", ["flips", "truncated", "crafted", "not-mcap", "empty"])

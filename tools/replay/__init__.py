@@ -1,1 +1,1 @@
-"""MCAP → Rerun: reading recordings (``read``), building columns and the blueprint (``rerun_out``), the CLI."""
+"""MCAP → Rerun: reading recordings (``read``, ``frames``, ``fast``), the view (``view``), the CLI (``main``)."""

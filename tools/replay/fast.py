@@ -24,14 +24,16 @@ from services.recorder.writer import INVALID_FLAG
 from tools.replay.frames import CHUNK_DATA, HEADER, Damage, Framer, load, message_fields
 from tools.replay.read import ReadReport, open_parts, parse_channel, parse_metadata
 
-_MESSAGE = struct.Struct("<QHIQQ")
-"""A message record after its opcode byte: length, channel id, sequence, log time, publish time."""
+_MESSAGE = struct.Struct("<QHIQ")
+"""A message record after its opcode byte: length, channel id, sequence, log time (the publish time follows)."""
 
 
 @dataclass
 class TopicGroup:
+    """One topic's messages: when the recorder received each (ns) and its payload. The publish time (the
+    publisher's own stamp) is not kept: nothing the replay shows is placed by a claim."""
+
     log_time: list[int] = field(default_factory=list)
-    publish_time: list[int] = field(default_factory=list)
     data: list[bytes] = field(default_factory=list)
 
 
@@ -68,7 +70,7 @@ def _chunk(state: _State, groups: Groups, data: bytes, at: int, report: ReadRepo
     try:
         while offset < end:
             if data[offset] == message:
-                length, channel_id, _, log_time, publish_time = unpack_message(data, offset + 1)
+                length, channel_id, _, log_time = unpack_message(data, offset + 1)
                 body = offset + 9
                 offset = body + length
                 if length < 22 or offset > end:
@@ -81,7 +83,6 @@ def _chunk(state: _State, groups: Groups, data: bytes, at: int, report: ReadRepo
                         report.unusable += 1
                     continue
                 group.log_time.append(log_time)
-                group.publish_time.append(publish_time)
                 group.data.append(data[body + 22 : offset])
                 count += 1
                 continue
@@ -102,14 +103,13 @@ def _message(state: _State, report: ReadReport, body: bytes, offset: int) -> Non
     if fields is None:
         state.damage.append(Damage(state.name, offset, "a message record cut short"))
         return
-    channel_id, log_time, publish_time, data = fields
+    channel_id, log_time, _, data = fields
     group = state.keep.get(channel_id)
     if group is None:
         report.invalid += channel_id in state.keep
         report.unusable += channel_id not in state.keep
         return
     group.log_time.append(log_time)
-    group.publish_time.append(publish_time)
     group.data.append(data)
     report.messages += 1
 

@@ -19,28 +19,47 @@ import subprocess
 import sys
 import tempfile
 import time
+import urllib.parse
 from pathlib import Path
+from typing import Any
 
 from schemas.keys import check_vehicle
 from tools.args import report_missing_files
 from tools.replay.fast import read_grouped
 from tools.replay.read import ReadReport
-from tools.replay.rerun_out import blueprint, collect, send
+from tools.replay.view import blueprint, collect, send
+from tools.replay.view.collect import gc_paused
 
 
 def convert(
     paths: list[Path],
-    recording: object,
+    recording: Any,
     vehicle: str | None = None,
     start: float | None = None,
     end: float | None = None,
     root: str = "fleet",
+    save: Path | None = None,
+    connect: str | None = None,
 ) -> tuple[ReadReport, int]:
-    """Read, collect and send; returns the read report and the number of rows sent."""
+    """Read, collect, open the sink (``save`` a file or ``connect`` a viewer) with the blueprint the recording
+    calls for, and send; returns the read report and the number of rows sent."""
     report = ReadReport()
-    collected = collect(read_grouped(paths, report, vehicle, root), root=root, start=start, end=end, report=report)
-    rows = send(collected, recording)
+    with gc_paused():  # nothing here makes reference cycles, and a conversion allocates a great deal
+        fleet = collect(read_grouped(paths, report, vehicle, root), root=root, start=start, end=end, report=report)
+        layout = blueprint(fleet, root)
+        if save is not None:
+            recording.save(save, default_blueprint=layout)
+        elif connect is not None:
+            recording.connect_grpc(connect, default_blueprint=layout)
+        rows = send(fleet, recording, root)
     return report, rows
+
+
+def viewer_url(host: str, web_port: int, grpc_port: int) -> str:
+    """The address that opens the web viewer on this recording (the viewer's own address shows its welcome
+    screen; the recording is named in ``?url=``)."""
+    data = f"rerun+http://{host}:{grpc_port}/proxy"
+    return f"http://{host}:{web_port}/?url={urllib.parse.quote(data, safe='')}"
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -60,6 +79,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     sink.add_argument("--serve-web", action="store_true", help="serve a web viewer")
     parser.add_argument("--bind", default="127.0.0.1", help="with --serve-web: address (default loopback)")
     parser.add_argument("--web-port", type=int, default=9090, help="with --serve-web: web viewer port")
+    parser.add_argument("--grpc-port", type=int, default=9876, help="with --serve-web: the data's port (gRPC)")
     parser.add_argument("--vehicle", help="only this vehicle's topics")
     parser.add_argument("--from", dest="start", type=float, metavar="T", help="seconds from the first message")
     parser.add_argument("--to", dest="end", type=float, metavar="T", help="seconds from the first message")
@@ -85,12 +105,10 @@ def run(args: argparse.Namespace) -> int:
     target = args.save
     if args.serve_web:
         target = Path(tempfile.mkdtemp(prefix="forkfleet-replay-")) / "replay.rrd"
-    if target is not None:
-        recording.save(target, default_blueprint=blueprint(args.root))
-    else:
-        recording.connect_grpc(args.connect, default_blueprint=blueprint(args.root))
     started = time.perf_counter()
-    report, rows = convert(args.files, recording, args.vehicle, args.start, args.end, args.root)
+    report, rows = convert(
+        args.files, recording, args.vehicle, args.start, args.end, args.root, save=target, connect=args.connect
+    )
     recording.flush()
     recording.disconnect()
     for line in report.damage_lines():
@@ -104,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
         print("forkfleet replay: nothing to replay", file=sys.stderr)
         return 1
     if args.serve_web:
-        print(f"web viewer on http://{args.bind}:{args.web_port} (Ctrl-C to stop)", flush=True)
+        print(f"open {viewer_url(args.bind, args.web_port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
         return subprocess.call(
             [
                 sys.executable,
@@ -113,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
                 "--serve-web",
                 "--bind",
                 args.bind,
+                "--port",
+                str(args.grpc_port),
                 "--web-viewer-port",
                 str(args.web_port),
                 str(target),
