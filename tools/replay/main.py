@@ -6,6 +6,7 @@ Examples::
     forkfleet replay run.mcap --connect                          # a running viewer (rerun+http://127.0.0.1:9876/proxy)
     forkfleet replay run.mcap --serve-web                        # headless web viewer on 127.0.0.1
     forkfleet replay run.mcap --vehicle forklift-1 --from 10 --to 60 --save part.rrd
+    forkfleet replay recordings/*.mcap --foxglove run-foxglove.mcap   # open in Foxglove
 
 Rotated parts replay as one, in order; a truncated file is recovered up to its last complete chunk, a damaged
 part (a chunk whose CRC or size does not check, a record that does not parse) is skipped with one line naming the
@@ -77,6 +78,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="send to a running viewer",
     )
     sink.add_argument("--serve-web", action="store_true", help="serve a web viewer")
+    sink.add_argument(
+        "--foxglove",
+        type=Path,
+        metavar="OUT.mcap",
+        help="write a copy with Foxglove's frame, scene and pose channels added (for Foxglove's 3-D panel)",
+    )
     parser.add_argument("--bind", default="127.0.0.1", help="with --serve-web: address (default loopback)")
     parser.add_argument("--web-port", type=int, default=9090, help="with --serve-web: web viewer port")
     parser.add_argument("--grpc-port", type=int, default=9876, help="with --serve-web: the data's port (gRPC)")
@@ -101,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
     if args.start is not None and args.end is not None and args.end < args.start:
         print("forkfleet replay: --to is before --from", file=sys.stderr)
         return 2
+    if args.foxglove is not None:
+        return _foxglove(args)
     recording = rr.RecordingStream("forkfleet", recording_id=args.files[0].stem)
     target = args.save
     if args.serve_web:
@@ -139,6 +148,25 @@ def run(args: argparse.Namespace) -> int:
             ]
         )
     return 0
+
+
+def _foxglove(args: argparse.Namespace) -> int:
+    from tools.replay.foxglove import export
+
+    started = time.perf_counter()
+    try:
+        report, added = export(args.files, args.foxglove, args.root)
+    except OSError as error:
+        print(f"forkfleet replay: cannot write {args.foxglove}: {error.strerror or error}", file=sys.stderr)
+        return 1
+    for line in report.damage_lines():
+        print(f"forkfleet replay: damaged: {line}", file=sys.stderr)
+    print(
+        f"{report.describe()}; copied with {added} Foxglove messages added in {time.perf_counter() - started:.1f} s "
+        f"to {args.foxglove} (layout: docs/foxglove-layout.json)",
+        flush=True,
+    )
+    return 0 if report.messages else 1
 
 
 def main(argv: list[str] | None = None) -> int:
