@@ -248,7 +248,32 @@ def test_report_on_a_stack_run(stack_recording: Path, tmp_path: Path, capsys: py
         assert goal["time_to_goal"] > 0 and isinstance(goal["mode_switches"], int)
         assert (tmp_path / goal["plot"]).stat().st_size > 5_000
     assert goals["rec-forklift-1"]["mode_switches"] >= 1, "the hybrid enters Ω_l on its way to the goal ahead"
-    assert "| forklift-2 | rec-forklift-2 | succeeded" in (tmp_path / "report.md").read_text()
+    table = (tmp_path / "report.md").read_text()
+    assert "| forklift-2 | rec-forklift-2 | succeeded" in table
+    assert "| tolerance (m, °) |" in table and "(truth) |" in table, "the table states the tolerance and the source"
+
+
+def test_the_report_figure_is_laid_out_as_the_paper(stack_recording: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    from tools.analysis import load
+    from tools.report_figure import goal_figure
+
+    rec = load(sorted(stack_recording.glob("*.mcap")))
+    run = next(r for r in rec.goals if r.vehicle == "forklift-1")
+    fig = goal_figure(rec, run)
+    try:
+        ax_map, ax_states, ax_v, ax_delta = fig.axes[:4]
+        assert (ax_map.get_xlabel(), ax_map.get_ylabel()) == ("X [m]", "Y [m]")
+        assert {t.get_text() for t in ax_map.get_legend().get_texts()} >= {"start", "goal"}, "start, goal arrows"
+        assert all(ax.get_xlabel() == "t since the goal started [s]" for ax in (ax_states, ax_v, ax_delta))
+        legend = {t.get_text() for t in ax_states.get_legend().get_texts()}
+        assert {"ρ [m]", "θ_e [rad]", "α [rad]"} <= legend and any(s.startswith("tolerance") for s in legend)
+        assert {t.get_text() for t in ax_v.get_legend().get_texts()} == {"commanded", "measured"}
+        assert ax_v.get_ylabel() == "v [m/s]" and ax_delta.get_ylabel() == "δ [rad]"
+        assert any(patch.get_alpha() for patch in ax_states.patches), "the control mode shaded behind the plot"
+    finally:
+        plt.close(fig)
 
 
 @pytest.mark.timeout(240)

@@ -21,6 +21,7 @@ import numpy as np
 from services.controller.law import wrap_angle
 from tools.analysis import GoalRun, Recording, load
 from tools.args import report_missing_files
+from tools.report_figure import plot_goal
 
 REST_WINDOW = 10.0
 """Seconds after success over which steering activity at rest is summed."""
@@ -35,6 +36,7 @@ def goal_metrics(rec: Recording, run: GoalRun) -> dict[str, Any]:
         "vehicle": run.vehicle,
         "goal_id": run.goal_id,
         "goal": list(run.goal),
+        "tolerance": list(run.tolerance),
         "state": run.state,
         "reason": run.reason,
         "time_to_goal": None if run.end is None else run.end - run.start,
@@ -68,56 +70,24 @@ def goal_metrics(rec: Recording, run: GoalRun) -> dict[str, Any]:
     return out
 
 
-def plot(rec: Recording, run: GoalRun, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    end = run.end if run.end is not None else math.inf
-    fig, (ax_map, ax_err) = plt.subplots(1, 2, figsize=(11, 4.5))
-    for name, style in (("truth", "-"), ("pose", ":")):
-        series = rec.vehicle(run.vehicle, name)
-        if series is not None:
-            mask = series.window(run.start, end)
-            ax_map.plot(series.values["x"][mask], series.values["y"][mask], style, label=name)
-    ax_map.plot(run.goal[0], run.goal[1], "r*", ms=12, label="goal")
-    ax_map.axis("equal")
-    ax_map.grid(True, alpha=0.3)
-    ax_map.legend(fontsize=8)
-    ax_map.set_title(f"{run.vehicle} {run.goal_id}: {run.state}")
-    state = rec.vehicle(run.vehicle, "state")
-    if state is not None:
-        mask = state.window(run.start, end)
-        t = state.t[mask] - run.start
-        ax_err.plot(t, state.values["rho"][mask], label="ρ [m]")
-        ax_err.plot(t, np.abs(state.values["theta_e"][mask]), label="|θ_e| [rad]")
-        ax_err.set_yscale("log")
-        ax_err.set_xlabel("t [s]")
-        ax_err.grid(True, alpha=0.3)
-        ax_err.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
 def markdown(rows: list[dict[str, Any]], rec: Recording) -> str:
     lines = [
         "# Goal report",
         "",
         rec.report.describe(),
         "",
-        "| vehicle | goal | state | final error (m, °) | time to goal (s) | overshoot (m) | switches | "
-        "steering at rest (rad) | faults |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| vehicle | goal | state | tolerance (m, °) | final error (m, °; measured on) | time to goal (s) | "
+        "overshoot (m) | switches | steering at rest (rad) | faults |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         err = r.get("final_error")
-        error = "—" if err is None else f"{err['position']:.3f}, {math.degrees(err['heading']):+.2f}"
+        error = "—" if err is None else f"{err['position']:.3f}, {math.degrees(err['heading']):+.2f} ({err['source']})"
         ttg = "—" if r["time_to_goal"] is None else f"{r['time_to_goal']:.1f}"
         rest = r.get("steering_activity_at_rest")
+        tolerance = f"{r['tolerance'][0]:g}, {math.degrees(r['tolerance'][1]):.2f}"
         lines.append(
-            f"| {r['vehicle']} | {r['goal_id']} | {r['state']} {r['reason']} | {error} | {ttg} | "
+            f"| {r['vehicle']} | {r['goal_id']} | {r['state']} {r['reason']} | {tolerance} | {error} | {ttg} | "
             f"{r.get('overshoot', 0.0):.3f} | {r.get('mode_switches', '—')} | "
             f"{'—' if rest is None else f'{rest:.3f}'} | {', '.join(r['faults']) or '—'} |"
         )
@@ -147,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     for run_ in rec.goals:
         row = goal_metrics(rec, run_)
         name = f"{run_.vehicle}-{run_.goal_id}.png".replace("/", "_")
-        plot(rec, run_, args.out / name)
+        plot_goal(rec, run_, args.out / name)
         row["plot"] = name
         rows.append(row)
     (args.out / "report.json").write_text(json.dumps({"goals": rows, "recording": rec.report.describe()}, indent=2))
