@@ -103,13 +103,45 @@ def convert_rate(path: Path, out: Path) -> tuple[float, float]:
     import rerun as rr
 
     recording = rr.RecordingStream("forkfleet-bench", recording_id=path.stem)
-    recording.save(out)
     begin = time.perf_counter()
-    report, _ = convert([path], recording)
+    report, _ = convert([path], recording, save=out)
     recording.flush()
     recording.disconnect()
     elapsed = time.perf_counter() - begin
     return report.messages / elapsed, elapsed
+
+
+def floor_rate(path: Path, out: Path) -> float:
+    """The simplest conversion doing the same I/O: the fast reader, one JSON parse per topic, and every number of
+    every message sent to Rerun with one ``send_columns`` per topic (no layout, no geometry, no events)."""
+    import numpy as np
+    import pydantic_core
+    import rerun as rr
+
+    from tools.replay.fast import read_grouped
+    from tools.replay.read import ReadReport
+    from tools.replay.view.collect import gc_paused
+
+    recording = rr.RecordingStream("forkfleet-bench-floor")
+    begin = time.perf_counter()
+    count = 0
+    with gc_paused():
+        recording.save(out)
+        for topic, group in read_grouped([path], ReadReport()).items():
+            rows = pydantic_core.from_json(b"[" + b",".join(group.data) + b"]")
+            names = [k for k, v in rows[0].items() if type(v) in (int, float) and k not in ("stamp", "version")]
+            values = np.array([[row[k] for k in names] for row in rows], dtype=np.float64)
+            times = np.asarray(group.log_time, dtype=np.int64).astype("datetime64[ns]")
+            rr.send_columns(
+                "/" + topic,
+                indexes=[rr.TimeColumn("wall_time", timestamp=times)],
+                columns=rr.Scalars.columns(scalars=values),
+                recording=recording,
+            )
+            count += len(rows)
+        recording.flush()
+        recording.disconnect()
+    return count / (time.perf_counter() - begin)
 
 
 def per_message_rate(path: Path, out: Path) -> float:
@@ -143,19 +175,28 @@ def run(args: argparse.Namespace) -> BenchReport:
         small = folder / "compare.mcap"
         messages = synthesize(small, 10, args.replay_seconds)
         # Interleaved, best of three each: the machine is shared, and the best run is the least disturbed one.
-        readers, rates, naives = [], [], []
+        readers, rates, naives, floors = [], [], [], []
         for attempt in range(3):
             readers.append(reader_rate(small))
             rates.append(convert_rate(small, folder / f"compare-{attempt}.rrd")[0])
+            floors.append(floor_rate(small, folder / f"floor-{attempt}.rrd"))
             naives.append(per_message_rate(small, folder / f"naive-{attempt}.rrd"))
-        baseline, rate, naive = max(readers), max(rates), max(naives)
+        baseline, rate, naive, floor = max(readers), max(rates), max(naives), max(floors)
         report.figures["convert_vs_reader"] = Figure(
             rate,
             "msg/s",
             baseline="mcap streaming reader alone",
             baseline_value=baseline,
-            target="ratio >= 0.5",
-            met=rate / baseline >= 0.5,
+            target="ratio >= 0.8",
+            met=rate / baseline >= 0.8,
+        )
+        report.figures["floor_vs_reader"] = Figure(
+            floor,
+            "msg/s",
+            baseline="mcap streaming reader alone",
+            baseline_value=baseline,
+            target=None,
+            met=None,
         )
         report.figures["convert_vs_per_message_log"] = Figure(
             rate,
@@ -176,6 +217,8 @@ def run(args: argparse.Namespace) -> BenchReport:
             + ", ".join(f"{v:.0f}" for v in readers)
             + "; conversion "
             + ", ".join(f"{v:.0f}" for v in rates)
+            + "; floor (read, parse, every number in one column per topic) "
+            + ", ".join(f"{v:.0f}" for v in floors)
             + "; per-message rr.log "
             + ", ".join(f"{v:.0f}" for v in naives)
         )
