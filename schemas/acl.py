@@ -1,0 +1,227 @@
+"""Who may do what on the bus: every identity of a fleet, the keys each one may touch, and the router's Zenoh
+``access_control`` and ``low_pass_filter`` configuration generated from them. Pure data, no I/O.
+
+An identity is the common name of a process's certificate (or its user name, for user/password authentication):
+``localisation/<v>``, ``controller/<v>``, ``plc/<v>``, ``sim``, ``dispatcher``, ``recorder``, ``operator/<name>``,
+``viewer``. The router denies by default and allows each identity exactly what its role needs; a truck's
+identities never touch another truck's keys. Zenoh does not tell a subscriber who published, so the ACL is what
+makes a payload's self-description trustworthy: with it on, a ``cmd`` can only have come from the truck's
+controller, a ``pose`` from its localisation, a ``feedback`` from its plc and an ``estop`` from the dispatcher.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+from schemas.common import FLEET_WIDE
+from schemas.keys import (
+    ALIVE,
+    CMD,
+    DEFAULT_ROOT,
+    ESTOP,
+    FEEDBACK,
+    GOAL,
+    GOAL_CANCEL,
+    GOAL_STATUS,
+    HEALTH,
+    PARAMS,
+    POSE,
+    STATE,
+    TRUTH,
+    check_vehicle,
+)
+
+FLEET_SERVICES = ("sim", "dispatcher", "recorder", "viewer")
+"""Identities that are not per truck and carry no name."""
+TRUCK_ROLES = ("localisation", "controller", "plc")
+OPERATOR = "operator"
+NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,62}$")
+
+
+@dataclass(frozen=True)
+class Grants:
+    """What one identity may do, as key expressions: ``put`` publications; ``subscribe`` to publications;
+    ``serve`` queryables; ``query`` queryables; declare liveliness ``token``s; ``watch`` liveliness."""
+
+    put: tuple[str, ...] = ()
+    subscribe: tuple[str, ...] = ()
+    serve: tuple[str, ...] = ()
+    query: tuple[str, ...] = ()
+    token: tuple[str, ...] = ()
+    watch: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """The fleet an ACL is made for: its trucks, its operators and its key root."""
+
+    vehicles: tuple[str, ...]
+    operators: tuple[str, ...] = ("default",)
+    root: str = DEFAULT_ROOT
+    extra: tuple[str, ...] = field(default=())
+    """Further fleet-wide identities with the viewer's rights (e.g. a second recorder)."""
+
+    def __post_init__(self) -> None:
+        if not self.vehicles:
+            raise ValueError("a fleet needs at least one vehicle")
+        for vehicle in self.vehicles:
+            check_vehicle(vehicle)
+        for name in self.operators:
+            if not NAME.match(name):
+                raise ValueError(f"invalid operator name {name!r}: expected {NAME.pattern}")
+        if len(set(self.vehicles)) != len(self.vehicles):
+            raise ValueError("a vehicle is listed twice")
+
+    def identities(self) -> list[str]:
+        """Every identity of the fleet, trucks first."""
+        out = [f"{role}/{v}" for v in self.vehicles for role in TRUCK_ROLES]
+        out += list(FLEET_SERVICES) + [f"{OPERATOR}/{name}" for name in self.operators] + list(self.extra)
+        return out
+
+
+def _own(service: str, vehicle: str, root: str) -> tuple[list[str], list[str]]:
+    """A service's health key and liveliness token."""
+    return [HEALTH.key(vehicle, service, root)], [ALIVE.key(vehicle, service, root)]
+
+
+def grants(identity: str, fleet: Fleet) -> Grants:
+    """What ``identity`` may do in ``fleet`` (``ValueError`` for an identity the fleet does not have)."""
+    r = fleet.root
+    role, _, name = identity.partition("/")
+    everyone = f"{r}/*/{ALIVE.suffix.replace('{service}', '*')}"
+    if role in TRUCK_ROLES:
+        if name not in fleet.vehicles:
+            raise ValueError(f"{identity}: {name!r} is not a vehicle of this fleet")
+        health, token = _own(role, name, r)
+        if role == "localisation":
+            return Grants(
+                put=(POSE.key(name, root=r), *health), subscribe=(FEEDBACK.key(name, root=r),), token=tuple(token)
+            )
+        if role == "controller":
+            return Grants(
+                put=(CMD.key(name, root=r), STATE.key(name, root=r), GOAL_STATUS.key(name, root=r),
+                     PARAMS.key(name, root=r), *health),
+                subscribe=(POSE.key(name, root=r), ESTOP.key(name, root=r), FEEDBACK.key(name, root=r)),
+                serve=(GOAL.key(name, root=r), GOAL_CANCEL.key(name, root=r)),
+                token=tuple(token),
+            )  # fmt: skip
+        return Grants(
+            put=(FEEDBACK.key(name, root=r), *health),
+            subscribe=(CMD.key(name, root=r), ESTOP.key(name, root=r)),
+            token=tuple(token),
+        )
+    if name and role != OPERATOR and identity not in fleet.extra:
+        raise ValueError(f"{identity}: not an identity of this fleet")
+    health, token = _own(role, FLEET_WIDE, r) if role in FLEET_SERVICES else ([], [])
+    if role == "sim":
+        return Grants(put=(*(TRUTH.key(v, root=r) for v in fleet.vehicles), *health), token=tuple(token))
+    if role == "dispatcher":
+        return Grants(
+            put=(*(ESTOP.key(v, root=r) for v in fleet.vehicles), *health),
+            subscribe=tuple(spec.pattern("*", r) for spec in (POSE, GOAL_STATUS, STATE, FEEDBACK)),  # as declared
+            serve=(f"{r}/{FLEET_WIDE}/dispatcher/**",),
+            query=tuple(k for v in fleet.vehicles for k in (GOAL.key(v, root=r), GOAL_CANCEL.key(v, root=r))),
+            token=tuple(token),
+            watch=(everyone,),
+        )
+    if role == "recorder":
+        return Grants(put=tuple(health), subscribe=(f"{r}/**",), token=tuple(token), watch=(everyone,))
+    if role == "viewer" or identity in fleet.extra:
+        return Grants(subscribe=(f"{r}/**",), watch=(everyone,))
+    if role == OPERATOR:
+        if name not in fleet.operators:
+            raise ValueError(f"{identity}: {name!r} is not an operator of this fleet")
+        return Grants(
+            subscribe=(GOAL_STATUS.pattern("*", r), STATE.pattern("*", r)),
+            query=(f"{r}/{FLEET_WIDE}/dispatcher/**",),
+            watch=(everyone,),
+        )
+    raise ValueError(f"{identity}: not an identity of this fleet")
+
+
+def _rule(rule_id: str, flow: str, messages: list[str], keys: tuple[str, ...]) -> dict[str, Any]:
+    return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": list(keys)}
+
+
+def rules_for(identity: str, g: Grants, root: str = DEFAULT_ROOT) -> list[dict[str, Any]]:
+    """The router's allow rules for one identity: ``ingress`` is what the router takes from it, ``egress`` what
+    the router hands to it.
+
+    A declared publisher (or querier) sends only once the router has told it that a subscriber (queryable)
+    exists, and a rule matches a declaration only when it includes the declared expression: so a publisher may
+    learn of every subscription under the root (``fleet/**`` of the recorder, ``fleet/*/pose`` of the
+    dispatcher). That tells it which keys are listened to, never what is said on them."""
+    out: list[dict[str, Any]] = []
+    everything = (f"{root}/**",)
+
+    def add(suffix: str, flow: str, messages: list[str], keys: tuple[str, ...]) -> None:
+        if keys:
+            out.append(_rule(f"{identity} {suffix}", flow, messages, keys))
+
+    add("puts", "ingress", ["put"], g.put)
+    add("learns of subscribers", "egress", ["declare_subscriber"], everything if g.put else ())
+    add("subscribes", "ingress", ["declare_subscriber"], g.subscribe)
+    add("receives", "egress", ["put"], g.subscribe)
+    add("serves", "ingress", ["declare_queryable", "reply"], g.serve)
+    add("is asked", "egress", ["query"], g.serve)
+    add("asks", "ingress", ["query"], g.query)
+    add("learns of queryables", "egress", ["declare_queryable"], everything if g.query else ())
+    add("is answered", "egress", ["reply"], g.query)
+    add("declares", "ingress", ["liveliness_token"], g.token)
+    add("watches", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], g.watch)
+    add("sees", "egress", ["liveliness_token", "reply"], g.watch)
+    return out
+
+
+def access_control(fleet: Fleet, by: str = "cert_common_names") -> dict[str, Any]:
+    """Zenoh's ``access_control`` section for ``fleet``: default deny, one subject per identity (matched by its
+    certificate's common name, or ``by="usernames"`` for user/password authentication)."""
+    if by not in ("cert_common_names", "usernames"):
+        raise ValueError(f"subjects by {by!r}: expected cert_common_names or usernames")
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for identity in fleet.identities():
+        own = rules_for(identity, grants(identity, fleet), fleet.root)
+        rules += own
+        subjects.append({"id": identity, by: [identity]})
+        policies.append({"id": identity, "rules": [r["id"] for r in own], "subjects": [identity]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+SIZE_CLASSES: tuple[tuple[str, int, tuple[str, ...]], ...] = (
+    ("samples", 4 * 1024, ("pose", "truth", "cmd", "feedback", "state", "estop", "goal/status", "goal", "goal/cancel")),
+    ("reports", 64 * 1024, ("params", "health/*")),
+    ("dispatcher", 1024 * 1024, ()),
+)
+"""Key classes and the largest payload the router carries on each (bytes): the samples are a few hundred bytes,
+a health report or the controller's settings a few KB; the dispatcher's requests and replies carry missions and
+the fleet's status (a thousand steps, a hundred trucks)."""
+MAX_MESSAGE = 1024 * 1024
+"""The router's limit on any message (Zenoh's default is 1 GiB)."""
+
+
+def size_filters(fleet: Fleet) -> list[dict[str, Any]]:
+    """Zenoh's ``low_pass_filter`` section: each key class's largest message, both ways."""
+    r = fleet.root
+    out = []
+    for name, limit, suffixes in SIZE_CLASSES:
+        keys = [f"{r}/*/{s}" for s in suffixes] or [f"{r}/{FLEET_WIDE}/dispatcher/**"]
+        out.append(
+            {
+                "id": name,
+                "messages": ["put", "delete", "query", "reply"],
+                "flows": ["ingress", "egress"],
+                "key_exprs": keys,
+                "size_limit": limit,
+            }
+        )
+    return out

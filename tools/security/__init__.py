@@ -1,0 +1,1 @@
+"""Identities, certificates and the router's access control for a fleet (``forkfleet security``)."""

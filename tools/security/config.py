@@ -1,0 +1,90 @@
+"""The router's configuration for a secured fleet: a TLS-only listener (mutual TLS, or TLS with user/password),
+the ACL and the per-key-class size limits of ``schemas.acl``, written as ``router.json5`` (JSON, which JSON5
+reads) for ``forkfleet router --config`` and ``zenohd -c`` alike."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+from schemas.acl import MAX_MESSAGE, Fleet, access_control, size_filters
+from services.common.tls import router_tls
+from services.common.zenoh_config import DATA_QUEUE_BATCHES
+
+Auth = Literal["tls", "password"]
+DEFAULT_LISTEN = "tls/[::]:7447"
+FLEET_FILE = "fleet.json"
+PASSWORDS = "passwords"
+
+
+def router_config(
+    folder: Path,
+    fleet: Fleet,
+    listen: tuple[str, ...] = (DEFAULT_LISTEN,),
+    auth: Auth = "tls",
+    paths_as: Path | None = None,
+) -> dict[str, Any]:
+    """The router's Zenoh configuration; ``paths_as``: where ``folder`` is mounted where the router runs (a
+    container's secrets), so the file paths in it are right there."""
+    for endpoint in listen:
+        if not endpoint.startswith("tls/"):
+            raise ValueError(f"{endpoint}: a secured router listens on tls/ endpoints only")
+    base = paths_as or folder.resolve()
+    tls = router_tls(base)
+    if auth == "password":
+        tls["enable_mtls"] = False  # the router still proves who it is; clients prove it by password
+    config: dict[str, Any] = {
+        "mode": "router",
+        "listen": {"endpoints": list(listen)},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {
+            "link": {
+                "tls": tls,
+                "rx": {"max_message_size": MAX_MESSAGE},
+                "tx": {"queue": {"size": {"data": DATA_QUEUE_BATCHES}}},
+            },
+        },
+        "access_control": access_control(fleet, "cert_common_names" if auth == "tls" else "usernames"),
+        "low_pass_filter": size_filters(fleet),
+    }
+    if auth == "password":
+        config["transport"]["auth"] = {"usrpwd": {"dictionary_file": str(base / PASSWORDS)}}
+    return config
+
+
+def write_router_config(folder: Path, config: dict[str, Any]) -> Path:
+    path = folder / "router.json5"
+    path.write_text(json.dumps(config, indent=2) + "\n")
+    return path
+
+
+def load_fleet(path: Path) -> Fleet:
+    """A fleet from JSON: ``vehicles`` (a list of ids, or a count: forklift-1 …), optional ``operators`` and
+    ``root`` (a site file of ``forkfleet up --config`` will do). ``ValueError`` with the reason otherwise."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path}: {error}") from error
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a JSON object with 'vehicles'")
+    vehicles = data.get("vehicles")
+    if isinstance(vehicles, int) and not isinstance(vehicles, bool) and vehicles >= 1:
+        vehicles = [f"forklift-{i + 1}" for i in range(vehicles)]
+    if not isinstance(vehicles, list) or not all(isinstance(v, str) for v in vehicles):
+        raise ValueError(f"{path}: 'vehicles' must be a list of vehicle ids or a count >= 1")
+    operators = data.get("operators", ["default"])
+    if not isinstance(operators, list) or not all(isinstance(o, str) for o in operators):
+        raise ValueError(f"{path}: 'operators' must be a list of names")
+    root = data.get("root", "fleet")
+    if not isinstance(root, str):
+        raise ValueError(f"{path}: 'root' must be a string")
+    return Fleet(tuple(vehicles), tuple(operators), root)
+
+
+def save_fleet(folder: Path, fleet: Fleet) -> Path:
+    path = folder / FLEET_FILE
+    path.write_text(
+        json.dumps({"vehicles": list(fleet.vehicles), "operators": list(fleet.operators), "root": fleet.root}) + "\n"
+    )
+    return path
