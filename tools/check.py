@@ -30,7 +30,12 @@ def run(args: argparse.Namespace) -> int:
 
     zenoh.init_log_from_env_or("error")
     try:
-        session = zenoh.open(settings_from_args(args).build())
+        config = settings_from_args(args, "viewer").build()
+    except (ValueError, OSError) as error:
+        print(f"forkfleet check: {error}", file=sys.stderr)
+        return 2
+    try:
+        session = zenoh.open(config)
     except zenoh.ZError as error:
         print(f"forkfleet check: no router: {error}", file=sys.stderr)
         return 1

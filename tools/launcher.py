@@ -5,6 +5,7 @@ Examples::
     forkfleet up                                  # router, simulator, 2 trucks, dispatcher
     forkfleet up --vehicles 3 --record recordings
     forkfleet up --config site.json --logs /var/log/forkfleet
+    forkfleet up --secure                         # mutual TLS and the fleet's ACL (certificates in ./security)
 
 Starts a Zenoh router, the simulator, per truck the localisation, controller and plc services, the dispatcher
 and (with ``--record``) the recorder; waits until every liveliness token is up and the dispatcher sees every
@@ -34,6 +35,8 @@ from schemas.keys import ALIVE, check_vehicle
 from services.common.zenoh_config import client_config
 
 PR_SET_PDEATHSIG = 1
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+DEFAULT_SECURE_ROUTER = "tls/127.0.0.1:7447"
 STABLE_AFTER = 30.0
 """s a process must run for its restart backoff to start again from 1 s."""
 FAST_FAILURE = 10.0
@@ -58,20 +61,25 @@ class ProcessSpec:
 @dataclass
 class FleetPlan:
     vehicles: list[str]
-    router: str = "tcp/127.0.0.1:7447"
+    router: str = DEFAULT_ROUTER
     base_port: int = 4000
     record: Path | None = None
     scenario: Path | None = None
     controller_config: Path | None = None
     root: str = "fleet"
+    security: Path | None = None
+    """A security folder: every process connects with mutual TLS as its own identity, the router enforces the
+    fleet's ACL."""
 
     def processes(self) -> list[ProcessSpec]:
         connect = ["--connect", self.router, "--root", self.root]
+        if self.security is not None:
+            connect += ["--tls", str(self.security)]
         sim = ["sim", "serve", "--names", ",".join(self.vehicles), "--base-port", str(self.base_port), *connect]
         if self.scenario:
             sim += ["--scenario", str(self.scenario)]
         specs = [
-            ProcessSpec("router", ["router", "--listen", self.router]),
+            ProcessSpec("router", ["router", *self._secure_router(), "--listen", self.router]),
             ProcessSpec("sim", sim, [ALIVE.key("_", "sim", self.root)]),
         ]
         for i, vehicle in enumerate(self.vehicles):
@@ -108,6 +116,43 @@ class FleetPlan:
                 )
             )
         return specs
+
+    def _secure_router(self) -> list[str]:
+        return [] if self.security is None else ["--secure", str(self.security)]
+
+    def session_config(self) -> Any:
+        """A session on the fleet's router for the launcher's own checks (an operator's rights when secure)."""
+        if self.security is None:
+            return client_config(self.router)
+        from services.common.zenoh_config import ZenohSettings
+        from tools.ops.client import OPERATOR
+
+        return ZenohSettings(connect=(self.router,), tls=self.security, identity=OPERATOR, root=self.root).build()
+
+
+def ensure_security(plan: FleetPlan) -> str:
+    """The plan's security folder made, or made again for a changed fleet (its CA kept); what was done."""
+    assert plan.security is not None
+    from tools.security.config import FLEET_FILE
+
+    fleet_file = plan.security / FLEET_FILE
+    wanted = {"vehicles": plan.vehicles, "root": plan.root}
+    try:
+        current = json.loads(fleet_file.read_text())
+    except (OSError, ValueError):
+        current = {}
+    if (plan.security / "router.json5").is_file() and all(current.get(k) == v for k, v in wanted.items()):
+        return f"security: {plan.security} (existing certificates)"
+    from tools.security.main import main as security_main
+
+    plan.security.mkdir(parents=True, exist_ok=True, mode=0o700)
+    request = plan.security / "fleet-request.json"
+    request.write_text(json.dumps({**wanted, "operators": current.get("operators", ["default"])}))
+    listen = plan.router.replace("tls/localhost:", "tls/127.0.0.1:")
+    code = security_main(["init", "--fleet", str(request), "--out", str(plan.security), "--listen", listen])
+    if code != 0:
+        raise ValueError(f"could not make the certificates in {plan.security}")
+    return f"security: certificates and the router's ACL made in {plan.security}"
 
 
 class Supervised:
@@ -211,7 +256,7 @@ class Supervisor:
 
         started = time.monotonic()
         expected = {token for child in self.children for token in child.spec.tokens}
-        config = client_config(self.plan.router)
+        config = self.plan.session_config()
         session: Any = None
         missing = set(expected)
         try:
@@ -286,6 +331,12 @@ def load_plan(args: argparse.Namespace) -> FleetPlan:
         scenario=Path(data["scenario"]) if "scenario" in data else None,
         root=data.get("root", "fleet"),
     )
+    if args.secure is not None:
+        plan.security = args.secure
+        if plan.router == DEFAULT_ROUTER:
+            plan.router = DEFAULT_SECURE_ROUTER
+        if not plan.router.startswith("tls/"):
+            raise ValueError(f"--secure needs a tls/ router endpoint, not {plan.router}")
     if "controller" in data:
         from services.controller.goals import ControllerConfig
 
@@ -304,7 +355,19 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--vehicles", type=int, default=2, help="number of simulated trucks (default 2)")
     parser.add_argument("--record", type=Path, metavar="DIR", help="record every topic to MCAP files in DIR")
     parser.add_argument("--config", type=Path, help="JSON: vehicles, router, base_port, controller, scenario")
-    parser.add_argument("--router", default="tcp/127.0.0.1:7447", help="router endpoint (default tcp/127.0.0.1:7447)")
+    parser.add_argument(
+        "--router",
+        default=DEFAULT_ROUTER,
+        help=f"router endpoint (default {DEFAULT_ROUTER}; {DEFAULT_SECURE_ROUTER} with --secure)",
+    )
+    parser.add_argument(
+        "--secure",
+        nargs="?",
+        const=Path("security"),
+        type=Path,
+        metavar="DIR",
+        help="mutual TLS and the fleet's ACL; certificates made on first use in DIR (default ./security)",
+    )
     parser.add_argument("--logs", type=Path, help="folder for the process logs (default forkfleet-logs/<time>)")
     parser.add_argument("--up-timeout", type=float, default=60.0, help="seconds to wait for every token")
     return parser
@@ -321,6 +384,12 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, ValueError, TypeError, KeyError) as error:
         print(f"forkfleet up: {error}", file=sys.stderr)
         return 2
+    if plan.security is not None:
+        try:
+            print(f"[forkfleet up] {ensure_security(plan)}", flush=True)
+        except (OSError, ValueError) as error:
+            print(f"forkfleet up: {error}", file=sys.stderr)
+            return 2
     supervisor = Supervisor(plan, args.logs)
 
     def handler(signum: int, frame: FrameType | None) -> None:

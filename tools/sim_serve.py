@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, ValueError, KeyError, TypeError) as error:
         print(f"forkfleet sim serve: {error}", file=sys.stderr)
         return 2
-    with ServiceRuntime("sim", "_", settings_from_args(args)) as runtime, SimFleet(scenario) as fleet:
+    with ServiceRuntime("sim", "_", settings_from_args(args, "sim")) as runtime, SimFleet(scenario) as fleet:
         runtime.install_signal_handlers()
         print(json.dumps({"ports": fleet.ports()}), flush=True)
         while not runtime.stop_event.wait(TRUTH_PERIOD):

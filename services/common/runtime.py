@@ -10,6 +10,7 @@ import gc
 import logging
 import queue
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -242,8 +243,22 @@ def setup_logging(level: str) -> None:
     logging.basicConfig(level=level, format=LOG_FORMAT)
 
 
+def settings_problem(service: str, settings: ZenohSettings) -> int | None:
+    """Exit code 2 with one line saying what is wrong with the connection settings (a missing certificate, a
+    plain endpoint with ``--tls``), or None when they hold."""
+    try:
+        settings.build()
+    except (ValueError, OSError) as error:
+        print(f"forkfleet {service}: {error}", file=sys.stderr)
+        return 2
+    return None
+
+
 def run_service(service: str, vehicle: str, settings: ZenohSettings, body: Callable[[ServiceRuntime], None]) -> int:
     """Open the runtime, stop on SIGINT/SIGTERM, run ``body`` until it returns; the process exit code."""
+    problem = settings_problem(service, settings)
+    if problem is not None:
+        return problem
     with ServiceRuntime(service, vehicle, settings) as runtime:
         runtime.install_signal_handlers()
         body(runtime)
@@ -257,6 +272,9 @@ def run_services(service: str, bodies: dict[str, Callable[[ServiceRuntime], None
     if len(bodies) == 1:
         ((vehicle, body),) = bodies.items()
         return run_service(service, vehicle, settings, body)
+    problem = settings_problem(service, settings)
+    if problem is not None:
+        return problem
     import zenoh
 
     zenoh.init_log_from_env_or("error")

@@ -1,7 +1,10 @@
 """Layered Zenoh configuration, as zenoh-python's examples do it: a config file, then ``--connect``,
 ``--listen``, ``--mode``, then ``--cfg key:json5`` overrides. Multicast scouting is off unless asked for.
 
-The default endpoint comes from ``FORKFLEET_ZENOH_CONNECT`` (comma-separated) or ``tcp/127.0.0.1:7447``.
+The default endpoint comes from ``FORKFLEET_ZENOH_CONNECT`` (comma-separated) or ``tcp/127.0.0.1:7447``
+(``tls/localhost:7447`` when secured). ``--tls DIR`` (or ``FORKFLEET_TLS``) connects with the files
+``forkfleet security init`` wrote: mutual TLS as the process's identity (``controller/<v>``, ``dispatcher``, …,
+``--identity`` to choose another), or TLS with that identity's password where the folder holds credentials.
 """
 
 from __future__ import annotations
@@ -10,10 +13,15 @@ import argparse
 import json
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
+from services.common import tls
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_TLS_ENDPOINT = "tls/localhost:7447"
 ENV_CONNECT = "FORKFLEET_ZENOH_CONNECT"
+ENV_TLS = "FORKFLEET_TLS"
 ENV_ROOT = "FORKFLEET_ROOT"
 
 
@@ -27,6 +35,9 @@ class ZenohSettings:
     scouting: bool = False
     root: str = "fleet"
     extra: dict[str, Any] = field(default_factory=dict)
+    tls: Path | None = None
+    """A security folder: connect securely, as ``identity``."""
+    identity: str | None = None
 
     def endpoints(self) -> tuple[str, ...]:
         if self.connect:
@@ -34,7 +45,7 @@ class ZenohSettings:
         if self.mode == "router" or self.listen:
             return ()
         env = os.environ.get(ENV_CONNECT, "")
-        return tuple(e for e in env.split(",") if e) or (DEFAULT_ENDPOINT,)
+        return tuple(e for e in env.split(",") if e) or (DEFAULT_TLS_ENDPOINT if self.tls else DEFAULT_ENDPOINT,)
 
     def build(self) -> Any:
         """The ``zenoh.Config`` (imported here so pure modules need not import zenoh)."""
@@ -51,9 +62,29 @@ class ZenohSettings:
             config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         if not self.scouting:
             config.insert_json5("scouting/multicast/enabled", "false")
+        if self.tls is not None:
+            self._secure(config, endpoints)
         for key, value in self.overrides:
             config.insert_json5(key, value)
         return config
+
+    def _secure(self, config: Any, endpoints: tuple[str, ...]) -> None:
+        """TLS (mutual, or with a password) as ``identity``; ``ValueError`` / ``FileNotFoundError`` saying what
+        is wrong, before any connection is tried."""
+        assert self.tls is not None
+        if self.identity is None:
+            raise ValueError("--tls needs --identity (which certificate to connect with)")
+        plain = [e for e in (*endpoints, *self.listen) if not e.startswith("tls/")]
+        if plain:
+            raise ValueError(f"--tls connects over tls/ endpoints only, not {', '.join(plain)}")
+        credentials = tls.credentials_path(self.tls, self.identity)
+        if not tls.cert_path(self.tls, self.identity).is_file() and credentials.is_file():
+            user, password = tls.read_credentials(credentials)
+            config.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(self.tls / tls.CA_CERT)))
+            config.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+            config.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+            return
+        config.insert_json5("transport/link/tls", json.dumps(tls.client_tls(self.tls, self.identity)))
 
 
 DATA_QUEUE_BATCHES = 16
@@ -113,12 +144,24 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, config_flags: tuple[str
         metavar="KEY:JSON5",
         help="Zenoh configuration override (repeatable)",
     )
+    group.add_argument(
+        "--tls",
+        type=Path,
+        default=os.environ.get(ENV_TLS) or None,
+        metavar="DIR",
+        help=f"connect securely with the files of `forkfleet security init` (default ${ENV_TLS})",
+    )
+    group.add_argument("--identity", help="with --tls: the identity to connect as (default: this process's own)")
     group.add_argument("--scouting", action="store_true", help="enable multicast scouting (off by default)")
     group.add_argument("--root", default=os.environ.get(ENV_ROOT, "fleet"), help="key root (default fleet)")
 
 
-def settings_from_args(args: argparse.Namespace) -> ZenohSettings:
+def settings_from_args(args: argparse.Namespace, identity: str | None = None) -> ZenohSettings:
+    """The settings the flags say; ``identity``: this process's own, used with ``--tls`` unless ``--identity``."""
+    folder = getattr(args, "tls", None)
     return ZenohSettings(
+        tls=Path(folder) if folder else None,
+        identity=getattr(args, "identity", None) or identity,
         config_file=args.zenoh_config,
         mode=args.zenoh_mode,
         connect=tuple(args.zenoh_connect),

@@ -50,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"forkfleet controller: {error}", file=sys.stderr)
         return 2
     bodies = {v: _body(c) for v, c in configs.items()}
-    return run_services("controller", bodies, settings_from_args(args))
+    own = f"controller/{vehicles[0]}" if len(vehicles) == 1 else None
+    return run_services("controller", bodies, settings_from_args(args, own))
 
 
 def _body(config: ControllerConfig) -> Callable[[ServiceRuntime], None]:

@@ -26,7 +26,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
-    return run_service("dispatcher", "_", settings_from_args(args), lambda rt: DispatcherService(rt).run())
+    settings = settings_from_args(args, "dispatcher")
+    return run_service("dispatcher", "_", settings, lambda rt: DispatcherService(rt).run())
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -84,9 +84,8 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"forkfleet localisation: {error}", file=sys.stderr)
         return 2
-    return run_service(
-        "localisation", vehicle, settings_from_args(args), lambda rt: LocalisationService(config, rt).run()
-    )
+    settings = settings_from_args(args, f"localisation/{vehicle}")
+    return run_service("localisation", vehicle, settings, lambda rt: LocalisationService(config, rt).run())
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -88,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, RegisterMapError) as error:
         print(f"forkfleet plc: {error}", file=sys.stderr)
         return 2
-    return run_services("plc", {c.vehicle: _body(c) for c in configs}, settings_from_args(args))
+    own = f"plc/{configs[0].vehicle}" if len(configs) == 1 else None
+    return run_services("plc", {c.vehicle: _body(c) for c in configs}, settings_from_args(args, own))
 
 
 def _body(config: PlcServiceConfig) -> Callable[[ServiceRuntime], None]:

@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     config = RecorderConfig(args.out, keys=args.keys, split_size=args.split_size, split_duration=args.split_duration)
     # The liveliness token only once the subscription exists (the service's run() announces): whoever waits for
     # "recorder alive" loses nothing published after it.
-    with ServiceRuntime("recorder", "_", settings_from_args(args), announce=False) as runtime:
+    with ServiceRuntime("recorder", "_", settings_from_args(args, "recorder"), announce=False) as runtime:
         runtime.install_signal_handlers()
         recorder = Recorder(config, runtime)
         try:

@@ -11,6 +11,9 @@ from schemas import Message, MessageRejected, decode
 from schemas.keys import KeySpec
 from services.common.zenoh_config import ZenohSettings, add_zenoh_arguments, settings_from_args
 
+OPERATOR = "operator/default"
+"""The identity operator commands connect as with ``--tls`` (``--identity operator/<name>`` for another)."""
+
 M = TypeVar("M", bound=Message)
 
 
@@ -29,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 class Bus:
     def __init__(self, args: argparse.Namespace) -> None:
-        self.settings: ZenohSettings = settings_from_args(args)
+        self.settings: ZenohSettings = settings_from_args(args, OPERATOR)
         self.timeout: float = args.timeout
         self.root = self.settings.root
         self.session: Any = None
@@ -39,7 +42,11 @@ class Bus:
 
         zenoh.init_log_from_env_or("error")
         try:
-            self.session = zenoh.open(self.settings.build())
+            config = self.settings.build()
+        except (ValueError, OSError) as error:
+            raise OperatorError(str(error), code=2) from error
+        try:
+            self.session = zenoh.open(config)
         except zenoh.ZError as error:
             raise OperatorError(
                 f"cannot reach the Zenoh router at {', '.join(self.settings.endpoints())}: {error}", code=3
