@@ -1,29 +1,56 @@
-# forkfleet: the whole stack. `docker compose up` runs two simulated trucks (profile `sim`, the default set in
-# .env); `COMPOSE_PROFILES=hardware docker compose up` runs one truck's onboard services against real serial
-# devices instead (set NAV200_DEVICE and PLC_DEVICE). Endpoints are explicit (no multicast scouting in
-# containers); recordings go to the `recordings` volume. Each service's health check asks whether its liveliness
-# token is up.
+# forkfleet: the whole stack, secured. `docker compose up` runs two simulated trucks (profile `sim`, the default set
+# in .env); `COMPOSE_PROFILES=hardware docker compose up` runs one truck's onboard services against real serial
+# devices instead (set NAV200_DEVICE and PLC_DEVICE). The router takes mutual TLS only and enforces the fleet's ACL:
+# the one-shot `security` service makes the certificates on first use (from deploy/fleet.json) into the `security`
+# volume, every process connects as its own identity. The router's TLS port is published on the host's loopback only;
+# nothing listens in plain TCP. For a laptop demo without TLS: `docker compose -f docker-compose.yml -f
+# docker-compose.insecure.yml up` (the insecure profile). Recordings go to the `recordings` volume. Each service's
+# health check asks whether its liveliness token is up.
 name: forkfleet
 
 x-forkfleet: &forkfleet
-  build: .
   image: forkfleet:latest
+  pull_policy: never  # built once, by the security service
   restart: unless-stopped
   depends_on:
     zenohd:
-      condition: service_started
+      condition: service_healthy
   environment:
-    FORKFLEET_ZENOH_CONNECT: tcp/zenohd:7447
+    FORKFLEET_ZENOH_CONNECT: tls/zenohd:7447
+    FORKFLEET_TLS: /security
+  volumes:
+    - security:/security:ro
 
 services:
+  security:
+    build: .
+    image: forkfleet:latest
+    restart: "no"
+    command: ["security", "init", "--fleet", "/etc/forkfleet/fleet.json", "--out", "/security", "--keep",
+              "--host", "zenohd"]
+    volumes:
+      - security:/security
+      - ./deploy/fleet.json:/etc/forkfleet/fleet.json:ro
+
   zenohd:
     image: eclipse/zenoh:1.10.2
     restart: unless-stopped
-    # 16 data batches per link before a DROP message is dropped (forkfleet's sessions use the same; see
-    # services/common/zenoh_config.py): the recorder keeps every message through short stalls of a busy host.
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting", "--cfg", "transport/link/tx/queue/size/data:16"]
+    # The router's whole configuration (TLS listener on 7447, the ACL, size limits, forkfleet's 16 data batches
+    # per link) is the file `forkfleet security init` wrote.
+    command: ["-c", "/security/router.json5"]
+    depends_on:
+      security:
+        condition: service_completed_successfully
+    volumes:
+      - security:/security:ro
     ports:
-      - "7447:7447"
+      - "127.0.0.1:7447:7447"
+    healthcheck:
+      # Listening on 7447 (0x1D17, state 0A), read from /proc: no tool is needed in the router's image.
+      test: ["CMD-SHELL", "grep -Eq ':1D17 [0-9A-F:]+ 0A ' /proc/net/tcp /proc/net/tcp6"]
+      interval: 2s
+      timeout: 2s
+      retries: 30
 
   sim:
     <<: *forkfleet
@@ -125,12 +152,14 @@ services:
       timeout: 5s
       retries: 3
     volumes:
+      - security:/security:ro
       - recordings:/recordings
 
   # --- hardware profile: one real truck, serial devices passed through from the host -------------------
   localisation-hw:
     <<: *forkfleet
     profiles: ["hardware"]
+    group_add: ["${SERIAL_GROUP:-dialout}"]  # the device's group on the host (a name or a gid)
     devices:
       - "${NAV200_DEVICE:-/dev/ttyS0}:/dev/nav200"
     command: ["localisation", "--vehicle", "${VEHICLE:-forklift-1}", "--port", "/dev/nav200", "--speed-input"]
@@ -153,6 +182,7 @@ services:
   plc-hw:
     <<: *forkfleet
     profiles: ["hardware"]
+    group_add: ["${SERIAL_GROUP:-dialout}"]
     devices:
       - "${PLC_DEVICE:-/dev/ttyS1}:/dev/plc"
     command: ["plc", "--vehicle", "${VEHICLE:-forklift-1}", "--port", "/dev/plc"]
@@ -164,3 +194,4 @@ services:
 
 volumes:
   recordings:
+  security:

@@ -1,6 +1,7 @@
 """docker-compose.yml cannot rot: its services' commands run here as local processes with the compose
-environment (host names mapped to 127.0.0.1, the zenohd router replaced by a local one, ports moved to free
-ones), and a goal is driven through them with the operator CLI."""
+environment (host names mapped to 127.0.0.1, the security volume to a folder, the zenohd router replaced by a
+local one on the configuration the security service wrote, ports moved to free ones), and a goal is driven
+through them with the operator CLI. The file is secure by default; the insecure override is checked too."""
 
 from __future__ import annotations
 
@@ -13,11 +14,13 @@ from typing import Any
 import pytest
 import yaml
 
-from services.common.zenoh_config import DATA_QUEUE_BATCHES, apply_queue_defaults, free_port_block
+from services.common.zenoh_config import DATA_QUEUE_BATCHES, ZenohSettings, free_port, free_port_block
 from tests.conftest import REPO, Process, wait_for
 from tools import cli
 
 COMPOSE = REPO / "docker-compose.yml"
+INSECURE = REPO / "docker-compose.insecure.yml"
+ROUTER_SIDE = ("zenohd", "security")
 
 
 def compose() -> dict[str, Any]:
@@ -34,31 +37,36 @@ def default_services(data: dict[str, Any]) -> dict[str, Any]:
     return {
         name: svc
         for name, svc in data["services"].items()
-        if name != "zenohd" and (not svc.get("profiles") or profiles & set(svc["profiles"]))
+        if name not in ROUTER_SIDE and (not svc.get("profiles") or profiles & set(svc["profiles"]))
     }
 
 
-def test_the_compose_router_runs_with_forkfleet_transport_settings() -> None:
-    """zenohd's ``--cfg KEY:VALUE`` settings are valid for the Zenoh we ship and are the ones our sessions use."""
+def test_the_routers_settings_are_forkfleets_secure_or_not(tmp_path: Path) -> None:
+    """The secure router runs the file `security init` writes (valid for the Zenoh we ship, TLS only, ACL on,
+    forkfleet's queue setting); the insecure override's ``--cfg`` settings are valid and the same."""
     import zenoh
 
-    command = compose()["services"]["zenohd"]["command"]
-    pairs = [command[i + 1] for i, part in enumerate(command) if part == "--cfg"]
-    settings = dict(pair.split(":", 1) for pair in pairs)
-    assert settings == {"transport/link/tx/queue/size/data": str(DATA_QUEUE_BATCHES)}
-    config = zenoh.Config()
-    for key, value in settings.items():
-        config.insert_json5(key, value)  # raises on a key or value this Zenoh does not know
-    ours = zenoh.Config()
-    apply_queue_defaults(ours)
-    assert json.loads(ours.get_json("transport/link/tx/queue/size/data")) == DATA_QUEUE_BATCHES
+    zenohd = compose()["services"]["zenohd"]
+    assert zenohd["command"] == ["-c", "/security/router.json5"]
+    folder = _security_init(tmp_path)
+    config = zenoh.Config.from_file(str(folder / "router.json5"))  # raises on what this Zenoh does not know
+    assert json.loads(config.get_json("transport/link/tx/queue/size/data")) == DATA_QUEUE_BATCHES
+    assert json.loads(config.get_json("access_control/enabled")) is True
+    assert all(e.startswith("tls/") for e in json.loads(config.get_json("listen/endpoints")))
+    command = yaml.safe_load(INSECURE.read_text())["services"]["zenohd"]["command"]
+    pairs = dict(command[i + 1].split(":", 1) for i, part in enumerate(command) if part == "--cfg")
+    plain = zenoh.Config()
+    for key, value in pairs.items():
+        plain.insert_json5(key, value)
+    assert pairs == {"transport/link/tx/queue/size/data": str(DATA_QUEUE_BATCHES)}
 
 
-def test_the_compose_file_is_complete() -> None:
+def test_the_compose_file_is_complete_and_secure_by_default() -> None:
     data = compose()
     services = data["services"]
-    assert services["zenohd"]["image"].startswith("eclipse/zenoh:1.")
     assert re.fullmatch(r"eclipse/zenoh:1\.\d+\.\d+", services["zenohd"]["image"]), "pin the router image"
+    assert services["zenohd"]["ports"] == ["127.0.0.1:7447:7447"], "TLS port on the host's loopback only"
+    assert services["zenohd"]["healthcheck"]["test"][0] == "CMD-SHELL"
     default = default_services(data)
     commands = {svc["command"][0] for svc in default.values()}
     assert commands == {"sim", "localisation", "controller", "plc", "dispatcher", "record"}
@@ -67,22 +75,53 @@ def test_the_compose_file_is_complete() -> None:
     for name in hardware:
         if services[name]["command"][0] in ("localisation", "plc"):
             assert services[name]["devices"], f"{name} must pass a serial device through"
+            assert services[name]["group_add"], f"{name} must join the device's group"
             assert not any("sim:" in part for part in services[name]["command"])
+    built = [name for name, svc in services.items() if "build" in svc]
+    assert built == ["security"], f"one build of the image, not one per service: {built}"
     for name, svc in services.items():
-        if name != "zenohd":
-            assert "tcp/zenohd:7447" in svc["environment"]["FORKFLEET_ZENOH_CONNECT"]
-            assert svc["healthcheck"]["test"][:3] == ["CMD", "forkfleet", "check"], name
-    assert "recordings" in data["volumes"]
+        if name in ROUTER_SIDE:
+            continue
+        assert svc["environment"]["FORKFLEET_ZENOH_CONNECT"] == "tls/zenohd:7447", name
+        assert svc["environment"]["FORKFLEET_TLS"] == "/security", name
+        assert "security:/security:ro" in svc["volumes"], name
+        assert svc["healthcheck"]["test"][:3] == ["CMD", "forkfleet", "check"], name
+    assert "tcp/" not in COMPOSE.read_text().replace("tcp/zenohd", "").split("services:", 1)[1]
+    assert {"recordings", "security"} <= set(data["volumes"])
     assert any("/recordings" in v for v in services["recorder"]["volumes"])
+    insecure = yaml.safe_load(INSECURE.read_text())["services"]
+    assert set(insecure) - {"zenohd"} == set(services) - set(ROUTER_SIDE), "the override covers every service"
     dockerfile = (REPO / "Dockerfile").read_text()
-    assert 'ENTRYPOINT ["forkfleet"]' in dockerfile and "pip install ." in dockerfile
+    assert 'ENTRYPOINT ["forkfleet"]' in dockerfile and "pip install --no-compile -c constraints.txt ." in dockerfile
+    assert "--groups dialout" in dockerfile
+
+
+def _security_init(tmp_path: Path) -> Path:
+    """The compose security service's command, its volume and fleet file mapped to local paths."""
+    svc = compose()["services"]["security"]
+    folder = tmp_path / "security"
+    command = [
+        str(part)
+        .replace("/etc/forkfleet/fleet.json", str(REPO / "deploy" / "fleet.json"))
+        .replace("/security", str(folder))
+        for part in svc["command"]
+    ]
+    assert cli.main(command) == 0
+    assert cli.main(command) == 0, "a second start keeps the certificates"
+    return folder
 
 
 @pytest.mark.timeout(240)
 def test_the_compose_services_drive_a_goal_as_local_processes(
-    spawn: Callable[..., Process], router: str, zsession: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    spawn: Callable[..., Process], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    import zenoh
+
     data = compose()
+    folder = _security_init(tmp_path)
+    capsys.readouterr()
+    router = f"tls/127.0.0.1:{free_port()}"
+    spawn("router", "--config", str(folder / "router.json5"), "--listen", router).wait_output("listening on")
     base = free_port_block(8)
     sim_command = data["services"]["sim"]["command"]
     compose_base = int(sim_command[sim_command.index("--base-port") + 1])
@@ -97,20 +136,28 @@ def test_the_compose_services_drive_a_goal_as_local_processes(
         if command[0] == "sim":
             command[command.index("--base-port") + 1] = str(base)
             command[command.index("--host") + 1] = "127.0.0.1"
-        env = {key: str(value).replace("tcp/zenohd:7447", router) for key, value in svc["environment"].items()}
+        env = {
+            key: str(value).replace("tls/zenohd:7447", router).replace("/security", str(folder))
+            for key, value in svc["environment"].items()
+        }
         procs.append(spawn(*command, env=env, name=name))
     expected = {
         f"fleet/{v}/alive/{svc}" for v in ("forklift-1", "forklift-2") for svc in ("localisation", "controller", "plc")
     }
     expected |= {"fleet/_/alive/sim", "fleet/_/alive/dispatcher", "fleet/_/alive/recorder"}
+    session = zenoh.open(ZenohSettings(connect=(router,), tls=folder, identity="viewer").build())
+    secure = ["--tls", str(folder), "--connect", router]
 
     def alive() -> set[str]:
-        return {str(r.ok.key_expr) for r in zsession.liveliness().get("fleet/*/alive/*", timeout=1.0) if r.ok}
+        return {str(r.ok.key_expr) for r in session.liveliness().get("fleet/*/alive/*", timeout=1.0) if r.ok}
 
-    wait_for(lambda: expected <= alive(), 60, "every compose service's liveliness token")
+    try:
+        wait_for(lambda: expected <= alive(), 60, "every compose service's liveliness token")
+    finally:
+        session.close()
 
     def dispatcher_ready() -> bool:
-        code = cli.main(["status", "--json", "--connect", router])
+        code = cli.main(["status", "--json", *secure])
         out = capsys.readouterr().out
         return (
             code == 0
@@ -120,19 +167,9 @@ def test_the_compose_services_drive_a_goal_as_local_processes(
     wait_for(dispatcher_ready, 20, "the dispatcher to see both trucks")
     capsys.readouterr()
     code = cli.main(
-        [
-            "goal",
-            "forklift-1",
-            "--pose=-5.2,0.4,-1.414",
-            "--tolerance=0.05,0.05",
-            "--wait",
-            "--json",
-            "--wait-timeout",
-            "90",
-            "--connect",
-            router,
-        ]
-    )
+        ["goal", "forklift-1", "--pose=-5.2,0.4,-1.414", "--tolerance=0.05,0.05", "--wait", "--json",
+         "--wait-timeout", "90", *secure]
+    )  # fmt: skip
     out = capsys.readouterr().out
     result = json.loads(out.strip().splitlines()[-1])
     assert code == 0 and result["state"] == "succeeded", out

@@ -20,6 +20,9 @@ import os
 import sys
 from collections.abc import Sequence
 
+VIEWER_MODULES = ("rerun", "matplotlib", "pyarrow")
+"""What the ``viewer`` extra brings (replay, report, plots, what-if); the services and the runtime image do
+without them."""
 # subcommand -> (module, one-line help); modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("tools.simulate", "run one offline closed-loop simulation"),
@@ -81,7 +84,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
     )
-    code: int = module.run(sub.parse_args(rest))
+    try:
+        code: int = module.run(sub.parse_args(rest))
+    except ModuleNotFoundError as error:
+        if error.name and error.name.split(".")[0] in VIEWER_MODULES:
+            print(
+                f"forkfleet {name}: needs {error.name}, which the slim install leaves out: "
+                "pip install 'forkfleet[viewer]'",
+                file=sys.stderr,
+            )
+            return 2
+        raise
     return code
 
 

@@ -27,6 +27,7 @@ from schemas.acl import Fleet
 from services.common.tls import CA_CERT, ROUTER, check_identity, credentials_path
 from tools.security.config import (
     DEFAULT_LISTEN,
+    FLEET_FILE,
     PASSWORDS,
     Auth,
     load_fleet,
@@ -49,6 +50,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     init.add_argument("--ca-key", type=Path, help="your CA's private key (PEM, unencrypted)")
     init.add_argument("--auth", choices=("tls", "password"), default="tls", help="mutual TLS (default) or passwords")
     init.add_argument("--days", type=int, default=365, help="validity of the certificates issued (default 365)")
+    init.add_argument(
+        "--keep", action="store_true", help="do nothing when DIR already holds this fleet's certificates (compose)"
+    )
     _router_arguments(init)
     again = commands.add_parser("issue", help="a new certificate for one identity (rotation)")
     again.add_argument("--out", type=Path, required=True, metavar="DIR")
@@ -83,11 +87,14 @@ def _authority(args: argparse.Namespace) -> Authority:
 
 def init(args: argparse.Namespace) -> int:
     fleet = load_fleet(args.fleet)
+    if args.keep and _holds(args.out, fleet):
+        print(f"{args.out}: certificates for this fleet already there (--keep): nothing done")
+        return 0
     ca = _authority(args)
     args.out.mkdir(parents=True, exist_ok=True, mode=0o700)
     if args.ca_cert is not None:
         (args.out / CA_CERT).write_bytes(args.ca_cert.read_bytes())
-    hosts = tuple(args.host) or ROUTER_NAMES
+    hosts = tuple(dict.fromkeys((*ROUTER_NAMES, *args.host)))
     issue_router(ca, args.out, hosts=hosts, days=args.days)
     identities = fleet.identities()
     if args.auth == "tls":
@@ -102,6 +109,13 @@ def init(args: argparse.Namespace) -> int:
         f"({', '.join(identities[:4])}, …), router.json5"
     )
     return 0
+
+
+def _holds(folder: Path, fleet: Fleet) -> bool:
+    try:
+        return (folder / "router.json5").is_file() and load_fleet(folder / FLEET_FILE) == fleet
+    except ValueError:
+        return False
 
 
 def _passwords(folder: Path, identities: list[str]) -> None:
@@ -131,7 +145,7 @@ def reissue(args: argparse.Namespace) -> int:
     identity = args.identity if args.identity == ROUTER else check_identity(args.identity)
     ca = load_authority(args.out / CA_CERT, args.out / CA_KEY)
     if identity == ROUTER:
-        path = issue_router(ca, args.out, hosts=tuple(args.host) or ROUTER_NAMES, days=args.days)
+        path = issue_router(ca, args.out, hosts=tuple(dict.fromkeys((*ROUTER_NAMES, *args.host))), days=args.days)
     else:
         path = issue(ca, identity, args.out, days=args.days)
     print(f"{path}: new certificate and key for {identity}; restart that process to use them")
