@@ -36,7 +36,10 @@ from schemas.keys import (
 FLEET_SERVICES = ("sim", "dispatcher", "recorder", "viewer")
 """Identities that are not per truck and carry no name."""
 TRUCK_ROLES = ("localisation", "controller", "plc")
+GROUP_ROLES = ("controller", "plc")
+"""The services one process may run for several trucks."""
 OPERATOR = "operator"
+BENCH = "bench"
 NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,62}$")
 
 
@@ -62,6 +65,12 @@ class Fleet:
     root: str = DEFAULT_ROOT
     extra: tuple[str, ...] = field(default=())
     """Further fleet-wide identities with the viewer's rights (e.g. a second recorder)."""
+    groups: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    """Named groups of trucks served by one controller process and one plc process (``--vehicle`` repeated):
+    ``controller/<group>`` and ``plc/<group>`` get the union of their trucks' rights, nothing more."""
+    bench: bool = False
+    """Add the ``bench`` identity, which may do anything under the root and ``bench/**`` (the benchmarks' own
+    session, which plays the sensors; never in a site's fleet)."""
 
     def __post_init__(self) -> None:
         if not self.vehicles:
@@ -73,12 +82,19 @@ class Fleet:
                 raise ValueError(f"invalid operator name {name!r}: expected {NAME.pattern}")
         if len(set(self.vehicles)) != len(self.vehicles):
             raise ValueError("a vehicle is listed twice")
+        for group, members in self.groups:
+            if not NAME.match(group) or group in self.vehicles:
+                raise ValueError(f"invalid group name {group!r}: a name ({NAME.pattern}) that is not a vehicle's")
+            unknown = [v for v in members if v not in self.vehicles]
+            if unknown or not members:
+                raise ValueError(f"group {group!r}: {unknown or 'no'} vehicles not of this fleet")
 
     def identities(self) -> list[str]:
         """Every identity of the fleet, trucks first."""
         out = [f"{role}/{v}" for v in self.vehicles for role in TRUCK_ROLES]
+        out += [f"{role}/{group}" for group, _ in self.groups for role in GROUP_ROLES]
         out += list(FLEET_SERVICES) + [f"{OPERATOR}/{name}" for name in self.operators] + list(self.extra)
-        return out
+        return [*out, BENCH] if self.bench else out
 
 
 def _own(service: str, vehicle: str, root: str) -> tuple[list[str], list[str]]:
@@ -91,6 +107,10 @@ def grants(identity: str, fleet: Fleet) -> Grants:
     r = fleet.root
     role, _, name = identity.partition("/")
     everyone = f"{r}/*/{ALIVE.suffix.replace('{service}', '*')}"
+    members = dict(fleet.groups).get(name)
+    if role in GROUP_ROLES and members is not None:
+        parts = [grants(f"{role}/{v}", fleet) for v in members]
+        return Grants(*(tuple(k for g in parts for k in getattr(g, f)) for f in Grants.__dataclass_fields__))
     if role in TRUCK_ROLES:
         if name not in fleet.vehicles:
             raise ValueError(f"{identity}: {name!r} is not a vehicle of this fleet")
@@ -112,6 +132,9 @@ def grants(identity: str, fleet: Fleet) -> Grants:
             subscribe=(CMD.key(name, root=r), ESTOP.key(name, root=r)),
             token=tuple(token),
         )
+    if identity == BENCH and fleet.bench:
+        anything = (f"{r}/**", "bench/**")
+        return Grants(put=anything, subscribe=anything, serve=anything, query=anything, token=anything, watch=anything)
     if name and role != OPERATOR and identity not in fleet.extra:
         raise ValueError(f"{identity}: not an identity of this fleet")
     health, token = _own(role, FLEET_WIDE, r) if role in FLEET_SERVICES else ([], [])
@@ -154,7 +177,8 @@ def rules_for(identity: str, g: Grants, root: str = DEFAULT_ROOT) -> list[dict[s
     learn of every subscription under the root (``fleet/**`` of the recorder, ``fleet/*/pose`` of the
     dispatcher). That tells it which keys are listened to, never what is said on them."""
     out: list[dict[str, Any]] = []
-    everything = (f"{root}/**",)
+    outside = tuple(k for k in (*g.put, *g.query) if not k.startswith(f"{root}/"))  # the bench's own keys
+    everything = (f"{root}/**", *outside)
 
     def add(suffix: str, flow: str, messages: list[str], keys: tuple[str, ...]) -> None:
         if keys:

@@ -84,6 +84,20 @@ def test_no_identity_touches_another_trucks_keys() -> None:
     assert {s["id"] for s in acl["subjects"]} == set(fleet.identities())
 
 
+def test_a_group_identity_has_its_trucks_rights_and_no_more() -> None:
+    fleet = Fleet(("f-1", "f-2", "f-3"), groups=(("rack-a", ("f-1", "f-2")),))
+    assert {"controller/rack-a", "plc/rack-a"} <= set(fleet.identities())
+    group = grants("controller/rack-a", fleet)
+    one, two = grants("controller/f-1", fleet), grants("controller/f-2", fleet)
+    assert set(group.put) == set(one.put) | set(two.put) and set(group.serve) == set(one.serve) | set(two.serve)
+    assert not [k for k in (*group.put, *group.subscribe, *group.serve) if "/f-3/" in k]
+    for bad in ((("f-1", ("f-9",)),), (("rack b", ("f-1",)),), (("rack-c", ()),)):
+        with pytest.raises(ValueError):
+            Fleet(("f-1",), groups=bad)
+    with pytest.raises(ValueError):
+        grants("localisation/rack-a", fleet)
+
+
 def test_unknown_identities_and_bad_fleets_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     fleet = Fleet(VEHICLES)
     for identity in ("controller/forklift-9", "operator/mallory", "admin", "recorder/x"):

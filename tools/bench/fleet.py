@@ -50,21 +50,44 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="trucks served by each controller and each plc process (default 10)",
     )
     parser.add_argument("--plc-rate", type=positive_float, default=10.0, help="plc loop rate (default 10 Hz)")
+    parser.add_argument(
+        "--fleet-tls",
+        dest="tls",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="then the same sizes secured (mutual TLS, the ACL), the cost of access control (default on)",
+    )
+
+
+def largest(sizes: list[int], args: argparse.Namespace, secure: bool, report: BenchReport) -> int:
+    """The largest of ``sizes`` (tried in order until one fails) that meets the limits."""
+    best = 0
+    for size in sizes:
+        row, passed = _drive_fleet(size, args, secure)
+        report.notes.append(("secured: " if secure else "") + row)
+        if not passed:
+            break
+        best = size
+    return best
 
 
 def run(args: argparse.Namespace) -> BenchReport:
     report = BenchReport("fleet")
     sizes = [args.vehicles] if args.vehicles else args.fleet_sizes
-    best = 0
-    for size in sizes:
-        row, passed = _drive_fleet(size, args)
-        report.notes.append(row)
-        if not passed:
-            break
-        best = size
+    best = largest(sizes, args, False, report)
     report.figures["trucks_at_10hz"] = Figure(
         float(best), "trucks", target=f">= {TARGET} (p99 <= {P99_LIMIT_MS:g} ms, no loss)", met=best >= TARGET
     )
+    if args.tls:
+        secured = largest(sizes, args, True, report)
+        report.figures["trucks_at_10hz_secured"] = Figure(
+            float(secured),
+            "trucks",
+            baseline="the same without TLS, same run",
+            baseline_value=float(best) or None,
+            target="ratio >= 0.9",
+            met=best > 0 and secured / best >= 0.9,
+        )
     report.notes.append(
         f"{args.per_process} trucks per controller process and per plc process (one Zenoh session, a thread per "
         f"truck), plc loops at {args.plc_rate:g} Hz; poses published by the bench at 10 Hz per truck, PLCs "
@@ -73,10 +96,12 @@ def run(args: argparse.Namespace) -> BenchReport:
     return report
 
 
-def _drive_fleet(size: int, args: argparse.Namespace) -> tuple[str, bool]:
-    """One fleet size on a fresh stack: its report line, and whether it met the p99 and loss limits."""
+def _drive_fleet(size: int, args: argparse.Namespace, secure: bool = False) -> tuple[str, bool]:
+    """One fleet size on a fresh stack (``secure``: mutual TLS and the ACL, a controller and a plc identity per
+    group of trucks): its report line, and whether it met the p99 and loss limits."""
     with tempfile.TemporaryDirectory() as tmp:
-        bench = Bench(Path(tmp))
+        names = tuple(f"bench-{i + 1}" for i in range(size))
+        bench = Bench(Path(tmp), secure=secure, vehicles=names, per_process=args.per_process)
         try:
             trucks = Trucks(bench, size, args.per_process, args.plc_rate, stamps="server")
             extra = {"emulated PLCs": trucks.emulators.pid}

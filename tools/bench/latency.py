@@ -31,16 +31,18 @@ from pathlib import Path
 from typing import Any
 
 from schemas import DriveCommand, Goal, Pose2D, now_ns
-from services.common.zenoh_config import client_config, free_port
+from services.common.zenoh_config import ZenohSettings, free_port
 from tools.args import positive_float, positive_int
 from tools.bench.coldcache import cache_note
 from tools.bench.emulators import EmulatedPlcs, Stamps, first_after
 from tools.bench.report import BenchReport, Figure
 
 RELAY = (
-    "import sys, zenoh, threading\n"
-    "c = zenoh.Config(); c.insert_json5('mode', '\"client\"'); c.insert_json5('connect/endpoints', sys.argv[1])\n"
-    "c.insert_json5('scouting/multicast/enabled', 'false')\n"
+    "import sys, json, zenoh, threading\n"
+    "from pathlib import Path\n"
+    "from services.common.zenoh_config import ZenohSettings\n"
+    "tls = Path(sys.argv[3]) if len(sys.argv) > 3 else None\n"
+    "c = ZenohSettings(connect=tuple(json.loads(sys.argv[1])), tls=tls, identity='bench').build()\n"
     "s = zenoh.open(c); p = s.declare_publisher('bench/b')\n"
     "sub = s.declare_subscriber('bench/a', lambda x: p.put(sys.argv[2].encode()))\n"
     "print('relay up', flush=True); threading.Event().wait()\n"
@@ -65,6 +67,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "answer, write one Modbus frame; none of forkfleet's logic), the floor of this pipeline (default on)",
     )
     parser.add_argument(
+        "--latency-tls",
+        dest="latency_tls",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also time the same truck secured (mutual TLS, the fleet's ACL) on a secured router, the cost of "
+        "access control (default on)",
+    )
+    parser.add_argument(
         "--pose-rate",
         type=positive_float,
         default=10.0,
@@ -79,14 +89,20 @@ def percentile(values: list[float], q: float) -> float:
 
 
 class Bench:
-    def __init__(self, folder: Path) -> None:
+    """A router and the bench's own session on it; ``secure``: mutual TLS and the fleet's ACL (the trucks named
+    ``vehicles``), every process connecting as its own identity and the bench as ``bench``."""
+
+    def __init__(
+        self, folder: Path, secure: bool = False, vehicles: tuple[str, ...] = ("bench-1",), per_process: int = 1
+    ) -> None:
         import zenoh
 
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.tls: Path | None = make_security(folder, vehicles, per_process) if secure else None
+        self.endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_port()}"
         self.log = (folder / "bench.log").open("ab")
         self.procs: list[subprocess.Popen[bytes]] = []
-        self.spawn("router", "--listen", self.endpoint)
-        config = client_config(self.endpoint)
+        self.spawn("router", *(["--secure", str(self.tls)] if self.tls else []), "--listen", self.endpoint)
+        config = ZenohSettings(connect=(self.endpoint,), tls=self.tls, identity="bench").build()
         end = time.monotonic() + 10
         while True:
             try:
@@ -96,6 +112,10 @@ class Bench:
                 if time.monotonic() > end:
                     raise
                 time.sleep(0.1)
+
+    def connect_args(self) -> list[str]:
+        """What a service needs to reach this router (as its own identity, when secure)."""
+        return ["--connect", self.endpoint, *(["--tls", str(self.tls)] if self.tls else [])]
 
     def spawn(self, *args: str, raw: list[str] | None = None) -> subprocess.Popen[bytes]:
         command = raw or [sys.executable, "-m", "tools.cli", *args]
@@ -159,8 +179,9 @@ class RawHops:
             stamp=now_ns(), vehicle="bench-1", epoch=1, seq=1, v=0.5, delta=0.0, mode="global", pose_stamp=1
         )
         self.pose = pose.to_json()
+        tls = [str(bench.tls)] if bench.tls else []
         self.relay = bench.spawn(
-            raw=[sys.executable, "-c", RELAY, json.dumps([bench.endpoint]), cmd.to_json().decode()]
+            raw=[sys.executable, "-c", RELAY, json.dumps([bench.endpoint]), cmd.to_json().decode(), *tls]
         )
         self.got = threading.Event()
         self.received = 0.0
@@ -204,7 +225,7 @@ class Trucks:
         self.names = [f"{'floor' if pass_through else 'bench'}-{i + 1}" for i in range(count)]
         self.emulators = EmulatedPlcs(self.names, stamps)
         urls = self.emulators.urls
-        common = ["--connect", bench.endpoint, "--log-level", "WARNING"]
+        common = [*bench.connect_args(), "--log-level", "WARNING"]
         self.bench = bench
         spawned = len(bench.procs)
         if pass_through:  # one pair of stand-ins per truck
@@ -213,11 +234,12 @@ class Trucks:
                 bench.spawn(raw=[*stand_in, bench.endpoint, "controller"])
                 bench.spawn(raw=[*stand_in, bench.endpoint, "plc", "--port", urls[name]])
         else:
-            for first in range(0, count, per_process):
-                group = self.names[first : first + per_process]
-                bench.spawn("controller", *(a for n in group for a in ("--vehicle", n)), *common)
+            for name, group in truck_groups(self.names, per_process).items():
+                controller = ["--identity", f"controller/{name}"] if bench.tls and len(group) > 1 else []
+                plc = ["--identity", f"plc/{name}"] if bench.tls and len(group) > 1 else []
+                bench.spawn("controller", *(a for n in group for a in ("--vehicle", n)), *common, *controller)
                 links = [a for n in group for a in ("--vehicle", n, "--port", urls[n])]
-                bench.spawn("plc", *links, "--rate", f"{plc_rate:g}", *common)
+                bench.spawn("plc", *links, "--rate", f"{plc_rate:g}", *common, *plc)
         self.procs = bench.procs[spawned:]
         bench.wait_tokens({f"fleet/{n}/alive/{s}" for n in self.names for s in ("controller", "plc")})
         self.publishers = {n: bench.session.declare_publisher(f"fleet/{n}/pose") for n in self.names}
@@ -299,6 +321,25 @@ class Trucks:
         self.emulators.close()
 
 
+def truck_groups(names: list[str], per_process: int) -> dict[str, list[str]]:
+    """The trucks each controller and plc process serves, by group name."""
+    return {f"group-{i // per_process + 1}": names[i : i + per_process] for i in range(0, len(names), per_process)}
+
+
+def make_security(folder: Path, vehicles: tuple[str, ...], per_process: int = 1) -> Path:
+    """Certificates and the router's ACL for ``vehicles`` (and their groups of ``per_process``, when more than
+    one) and the bench's own identity, in ``folder/security``."""
+    from tools.security.main import main as security
+
+    fleet = folder / "bench-fleet.json"
+    groups = truck_groups(list(vehicles), per_process) if per_process > 1 else {}
+    fleet.write_text(json.dumps({"vehicles": list(vehicles), "groups": groups}))
+    out = folder / "security"
+    if security(["init", "--fleet", str(fleet), "--out", str(out), "--bench"]) != 0:
+        raise RuntimeError("forkfleet security init failed")
+    return out
+
+
 def pose_for(code: int) -> bytes:
     """A pose whose speed setpoint is ``code`` counts (ρ = 2 code mm, straight at the goal: v = k_v ρ)."""
     rho = 2.0 * code / 1000.0
@@ -320,6 +361,20 @@ class Timings:
             f"{len(self.baseline)} baseline round trips interleaved with them, median "
             f"{statistics.median(self.baseline) * 1e3:.2f} ms"
         )
+
+
+def secure_truck(folder: Path, args: argparse.Namespace) -> Timings:
+    """The real services' truck again, every process on a secured router as its own identity."""
+    secure_folder = folder / "secured"
+    secure_folder.mkdir()
+    bench = Bench(secure_folder, secure=True)
+    try:
+        hops = RawHops(bench)
+        timings = timed_truck(bench, hops, args)
+        hops.close()
+    finally:
+        bench.close()
+    return timings
 
 
 def timed_truck(bench: Bench, hops: RawHops, args: argparse.Namespace, pass_through: bool = False) -> Timings:
@@ -346,6 +401,7 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
             hops.close()
         finally:
             bench.close()
+        secured = secure_truck(Path(tmp), args) if args.latency_tls else None
     for q in (50, 99):
         value, base = percentile(stack.latencies, q) * 1e3, percentile(stack.baseline, q) * 1e3
         limit = 1.5 if q == 50 else 2.0
@@ -369,6 +425,18 @@ def run_latency(args: argparse.Namespace) -> BenchReport:
         report.notes.append(floor.note("pass-through stand-ins (tools.bench.passthrough), after them"))
         over = statistics.median(stack.latencies) / statistics.median(floor.latencies)
         report.notes.append(f"the controller and plc take {over:.2f}× the stand-ins' time at p50 (their logic)")
+    if secured is not None:
+        for q in (50, 99):
+            value, base = percentile(secured.latencies, q) * 1e3, percentile(stack.latencies, q) * 1e3
+            report.figures[f"tls_cost_p{q}"] = Figure(
+                value,
+                "ms",
+                baseline="the same truck without TLS, same run",
+                baseline_value=base,
+                target="ratio <= 1.1" if q == 50 else None,
+                met=value / base <= 1.1 if q == 50 else None,
+            )
+        report.notes.append(secured.note("secured (mutual TLS, the ACL), after the others"))
     report.notes.append(
         f"poses at {args.pose_rate:g} Hz; a setpoint is timed by the kernel's receive stamp on the emulator's socket"
     )

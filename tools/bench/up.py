@@ -1,11 +1,14 @@
-"""``forkfleet bench up``: ``forkfleet up`` with two trucks, from start to every liveliness token up."""
+"""``forkfleet bench up``: ``forkfleet up`` with two trucks, from start to every liveliness token up; and
+``forkfleet up --secure`` (mutual TLS, the ACL; certificates made beforehand), launches interleaved."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -20,9 +23,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--up-runs", type=int, default=3, help="launches timed")
 
 
-def launch_once(folder: Path) -> tuple[float, float]:
-    """(seconds the launcher reports, seconds from spawning it to that line)."""
+def launch_once(folder: Path, security: Path | None = None) -> tuple[float, float]:
+    """(seconds the launcher reports, seconds from spawning it to that line); ``security``: secured, with the
+    certificates in that folder."""
     log = folder / "up.log"
+    secure = ["--secure", str(security)] if security is not None else []
     with log.open("wb") as out:
         begin = time.monotonic()
         proc = subprocess.Popen(
@@ -34,9 +39,10 @@ def launch_once(folder: Path) -> tuple[float, float]:
                 "--vehicles",
                 "2",
                 "--router",
-                f"tcp/127.0.0.1:{free_port()}",
+                f"{'tls' if security else 'tcp'}/127.0.0.1:{free_port()}",
                 "--logs",
                 str(folder / "logs"),
+                *secure,
             ],
             stdout=out,
             stderr=subprocess.STDOUT,
@@ -56,16 +62,41 @@ def launch_once(folder: Path) -> tuple[float, float]:
             proc.wait(30)
 
 
+def make_certificates(folder: Path) -> float:
+    """The certificates ``up --secure --vehicles 2`` uses, made once (s)."""
+    from tools.security.main import main as security
+
+    fleet = folder / "fleet.json"
+    fleet.write_text(json.dumps({"vehicles": ["forklift-1", "forklift-2"], "root": "fleet"}))
+    begin = time.monotonic()
+    if security(["init", "--fleet", str(fleet), "--out", str(folder / "security")]) != 0:
+        raise RuntimeError("forkfleet security init failed")
+    return time.monotonic() - begin
+
+
 def run(args: argparse.Namespace) -> BenchReport:
     report = BenchReport("up")
-    reported, wall = [], []
-    for _ in range(args.up_runs):
-        with tempfile.TemporaryDirectory() as tmp:
-            a, b = launch_once(Path(tmp))
-            reported.append(a)
-            wall.append(b)
+    reported, wall, secure_wall = [], [], []
+    with tempfile.TemporaryDirectory() as keys:
+        made = make_certificates(Path(keys))
+        for _ in range(args.up_runs):  # interleaved: the machine is shared
+            with tempfile.TemporaryDirectory() as tmp:
+                a, b = launch_once(Path(tmp))
+                reported.append(a)
+                wall.append(b)
+            with tempfile.TemporaryDirectory() as tmp:
+                secure_wall.append(launch_once(Path(tmp), Path(keys) / "security")[1])
     worst = max(wall)
     report.figures["up_to_all_tokens_2_trucks"] = Figure(worst, "s", target="<= 5 s", met=worst <= 5.0)
+    secure, plain = statistics.median(secure_wall), statistics.median(wall)
+    report.figures["up_secure_vs_insecure"] = Figure(
+        secure, "s", baseline="forkfleet up, insecure (median)", baseline_value=plain, target="ratio <= 1.5",
+        met=secure / plain <= 1.5,
+    )  # fmt: skip
+    report.notes.append(
+        f"secure launches: {', '.join(f'{w:.2f}' for w in secure_wall)} s; the certificates for 11 identities "
+        f"took {made:.2f} s to make, once, beforehand"
+    )
     report.notes.append(
         f"{args.up_runs} launches; from spawning `forkfleet up` to its 'fleet up' line: "
         f"{', '.join(f'{w:.2f}' for w in wall)} s (the launcher's own count: "

@@ -79,12 +79,25 @@ def load_fleet(path: Path) -> Fleet:
     root = data.get("root", "fleet")
     if not isinstance(root, str):
         raise ValueError(f"{path}: 'root' must be a string")
-    return Fleet(tuple(vehicles), tuple(operators), root)
+    groups = data.get("groups", {})
+    if not isinstance(groups, dict) or not all(
+        isinstance(v, list) and all(isinstance(x, str) for x in v) for v in groups.values()
+    ):
+        raise ValueError(f"{path}: 'groups' must map a name to a list of vehicle ids")
+    return Fleet(tuple(vehicles), tuple(operators), root, groups=tuple((k, tuple(v)) for k, v in groups.items()))
 
 
 def save_fleet(folder: Path, fleet: Fleet) -> Path:
     path = folder / FLEET_FILE
     path.write_text(
-        json.dumps({"vehicles": list(fleet.vehicles), "operators": list(fleet.operators), "root": fleet.root}) + "\n"
+        json.dumps(
+            {
+                "vehicles": list(fleet.vehicles),
+                "operators": list(fleet.operators),
+                "root": fleet.root,
+                "groups": {name: list(members) for name, members in fleet.groups},
+            }
+        )
+        + "\n"
     )
     return path

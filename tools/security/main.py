@@ -21,6 +21,7 @@ import datetime as dt
 import os
 import secrets
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from schemas.acl import Fleet
@@ -50,6 +51,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     init.add_argument("--ca-key", type=Path, help="your CA's private key (PEM, unencrypted)")
     init.add_argument("--auth", choices=("tls", "password"), default="tls", help="mutual TLS (default) or passwords")
     init.add_argument("--days", type=int, default=365, help="validity of the certificates issued (default 365)")
+    init.add_argument("--bench", action="store_true", help=argparse.SUPPRESS)  # the benchmarks' own identity
     init.add_argument(
         "--keep", action="store_true", help="do nothing when DIR already holds this fleet's certificates (compose)"
     )
@@ -87,6 +89,8 @@ def _authority(args: argparse.Namespace) -> Authority:
 
 def init(args: argparse.Namespace) -> int:
     fleet = load_fleet(args.fleet)
+    if args.bench:
+        fleet = replace(fleet, bench=True)
     if args.keep and _holds(args.out, fleet):
         print(f"{args.out}: certificates for this fleet already there (--keep): nothing done")
         return 0
