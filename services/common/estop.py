@@ -6,8 +6,9 @@ names. The set is bounded: past ``limit`` holds a new source is refused (the tru
 never lets it move). Every change that leaves the set empty opens a new *release epoch*: whatever was commanded
 before it is void, and motion needs a command received after it.
 
-Until the bus authenticates senders (access control), ``source`` is what the message claims; with the router's
-ACL only that identity may put on the e-stop key under that name.
+On an insecure bus ``source`` is what the message claims. With the router's ACL (``schemas.acl``) only the
+dispatcher may put an e-stop at all, so the holds are the dispatcher's and the ones it holds on an operator's
+request (whose name is the request's claim: a queryable does not learn who asked).
 """
 
 from __future__ import annotations
