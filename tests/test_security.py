@@ -336,3 +336,17 @@ def test_up_secure_drives_a_goal(tmp_path: Path, spawn: Callable[..., Process]) 
                 topics[channel.topic] = topics.get(channel.topic, 0) + 1
     for key in ("pose", "cmd", "state", "feedback", "goal/status", "estop", "truth"):
         assert topics.get(f"fleet/forklift-1/{key}", 0) > 0, f"{key} not recorded through the ACL: {topics}"
+
+
+@pytest.mark.timeout(240)
+def test_the_demo_runs_secured(tmp_path: Path) -> None:
+    """`forkfleet demo --secure`: the whole demo (two goals, the recording, the Rerun file) over mutual TLS and
+    the ACL, the operator's session included."""
+    out = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "demo", "--secure", "--out", str(tmp_path / "demo")],
+        cwd=REPO, capture_output=True, text=True, timeout=220, check=False,
+    )  # fmt: skip
+    assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
+    assert out.stdout.count("succeeded") == 2 and "tls/127.0.0.1" in out.stdout, out.stdout
+    summary = json.loads((tmp_path / "demo" / "summary.json").read_text())
+    assert summary and (tmp_path / "demo" / "demo.rrd").stat().st_size > 10_000

@@ -47,14 +47,21 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="controller for truck 2 (default robust: the paper's law cannot reverse onto a goal behind)",
     )
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the goals")
+    parser.add_argument(
+        "--secure", action="store_true", help="the whole demo secured: mutual TLS and the ACL (certificates in OUT)"
+    )
     return parser
 
 
-def _session(endpoint: str) -> Any:
+def _session(endpoint: str, security: Path | None) -> Any:
     import zenoh
 
-    config = client_config(endpoint)
-    return zenoh.open(config)
+    if security is None:
+        return zenoh.open(client_config(endpoint))
+    from services.common.zenoh_config import ZenohSettings
+    from tools.ops.client import OPERATOR
+
+    return zenoh.open(ZenohSettings(connect=(endpoint,), tls=security, identity=OPERATOR).build())
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for old in (out / "recordings").glob("*.mcap"):
         old.unlink()
-    router = f"tcp/127.0.0.1:{free_port()}"
+    security = (out / "security").resolve() if args.secure else None
+    router = f"{'tls' if security else 'tcp'}/127.0.0.1:{free_port()}"
     up_log = (out / "up.log").open("wb")
     up = subprocess.Popen(
         [
@@ -76,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
             str(out / "recordings"),
             "--logs",
             str(out / "logs"),
+            *(["--secure", str(security)] if security else []),
         ],
         stdout=up_log,
         stderr=subprocess.STDOUT,
@@ -92,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
                 return 1
             time.sleep(0.2)
         print(next(line for line in (out / "up.log").read_text().splitlines() if "fleet up in" in line))
-        with _session(router) as session:
+        with _session(router, security) as session:
 
             def on_status(sample: Any) -> None:
                 try:
