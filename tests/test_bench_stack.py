@@ -26,6 +26,8 @@ def test_latency_bench_times_every_pose_of_the_stack_and_of_its_floor() -> None:
         "pose_to_setpoint_p99",
         "pass_through_floor_p50",
         "pass_through_floor_p99",
+        "tls_cost_p50",
+        "tls_cost_p99",
     }
     for figure in report.figures.values():
         assert figure.value is not None and figure.value > 0
@@ -36,6 +38,9 @@ def test_latency_bench_times_every_pose_of_the_stack_and_of_its_floor() -> None:
     assert report.notes[0].startswith(f"controller and plc: {timed}"), report.notes[0]
     assert report.notes[1].startswith("pass-through stand-ins") and timed in report.notes[1], report.notes[1]
     assert report.notes[2].startswith("the controller and plc take "), report.notes[2]
+    assert report.notes[3].startswith(f"secured (mutual TLS, the ACL), after the others: {timed}"), report.notes[3]
+    assert report.figures["tls_cost_p50"].target == "ratio <= 1.1"
+    assert report.figures["tls_cost_p50"].baseline_value == report.figures["pose_to_setpoint_p50"].value
     assert "kernel's receive stamp" in report.notes[-2]
     assert report.notes[-1].startswith("this machine's caches: one controller step"), report.notes[-1]
 
@@ -43,6 +48,7 @@ def test_latency_bench_times_every_pose_of_the_stack_and_of_its_floor() -> None:
 def test_latency_floor_can_be_left_out_and_stand_ins_refuse_a_plc_without_its_port() -> None:
     assert bench_args("latency").floor is True
     assert bench_args("latency", "--no-floor").floor is False
+    assert bench_args("latency").latency_tls is True and bench_args("latency", "--no-latency-tls").latency_tls is False
     with pytest.raises(SystemExit) as exit_info:
         passthrough.main(["plc", "--vehicle", "floor-1", "--connect", "tcp/127.0.0.1:9"])
     assert exit_info.value.code == 2
@@ -59,6 +65,9 @@ def test_fleet_bench_drives_the_trucks_it_is_asked_for() -> None:
     figure = report.figures["trucks_at_10hz"]
     assert figure.value == (3.0 if p99 <= 20.0 else 0.0)
     assert figure.met is False  # 3 trucks are short of the 50 aimed for
+    secured = next(n for n in report.notes if n.startswith("secured: 3 trucks: p99 "))
+    assert "0/30 poses without a setpoint" in secured, "a group identity per two trucks, one of its own for the third"
+    assert report.figures["trucks_at_10hz_secured"].baseline_value == (figure.value or None)
 
 
 def test_fleet_sizes_are_increasing_counts() -> None:
