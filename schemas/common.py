@@ -1,6 +1,6 @@
 """Field types and the base model shared by every forkfleet message.
 
-Rules (DESIGN §2): a ``schema`` name and ``version``; SI units (m, rad, m/s, s); stamps in integer
+Rules (``docs/design.md`` §2): a ``schema`` name and ``version``; SI units (m, rad, m/s, s); stamps in integer
 nanoseconds; no unknown fields; no NaN or infinity; bounded strings; angles in (−π, π].
 """
 

@@ -1,4 +1,4 @@
-"""The one table from key expression to message model (DESIGN §2).
+"""The one table from key expression to message model (``docs/design.md`` §2).
 
 Keys are ``<root>/<vehicle>/<suffix>``; the root is ``fleet`` unless configured, the vehicle is a vehicle id or
 ``_`` for fleet-wide services. Services, the recorder, replay and tests all look models up here.

@@ -1,4 +1,4 @@
-"""The messages of DESIGN §2, one pydantic model each.
+"""The messages of ``docs/design.md`` §2, one pydantic model each.
 
 Units are SI (m, rad, m/s, s); stamps are integer nanoseconds since the Unix epoch.
 """

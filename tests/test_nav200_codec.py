@@ -1,4 +1,4 @@
-"""NAV200 codec: the telegrams of NAV200.md, round trips, split streams, garbage, bad BCCs."""
+"""NAV200 codec: the telegrams of docs/nav200.md, round trips, split streams, garbage, bad BCCs."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Messages: JSON round trips, the validation rules of DESIGN §2, and the key table."""
+"""Messages: JSON round trips, the validation rules of docs/design.md §2, and the key table."""
 
 from __future__ import annotations
 

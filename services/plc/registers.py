@@ -1,4 +1,4 @@
-"""The PLC register map as data (DESIGN §4): addresses, types, scaling, limits and bits, in one table.
+"""The PLC register map as data (``docs/plc.md``): addresses, types, scaling, limits and bits, in one table.
 
 The PC writes holding registers and reads input registers. The default map can be replaced by a JSON file for a
 real PLC with another layout (``load_map``); every map is validated on load. Encoding and decoding are pure.

@@ -1,4 +1,4 @@
-"""The benchmark result format of DESIGN §8: figures beside a baseline measured in the same run."""
+"""The benchmark result format of ``docs/design.md`` §8: figures beside a baseline measured in the same run."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """NAV200 protocol facts as data: modes, telegram lengths, error tables, stall codes.
 
-Source: ``shared/NAV200.md``, compiled from the Player/Stage ``nav200`` driver and Robotnik's ROS1
-``nav200_laser``, which agree on all of it; points the drivers leave open are marked *open*.
+Compiled from the public Player/Stage ``nav200`` driver and Robotnik's ROS1 ``nav200_laser``, which agree on all
+of it; points the drivers leave open are marked *open*. The protocol in words: ``docs/nav200.md``.
 """
 
 from __future__ import annotations
