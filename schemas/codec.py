@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from typing import Any, TypeVar
@@ -68,11 +67,3 @@ def _explain(loc: str, item: Any, model: type[Message]) -> str:
 def encode(message: Message) -> bytes:
     """The JSON payload of a message."""
     return message.to_json()
-
-
-def is_json_object(payload: bytes) -> bool:
-    """True when ``payload`` is at least a JSON object (used to flag records that fail their schema)."""
-    try:
-        return isinstance(json.loads(payload), dict)
-    except (ValueError, UnicodeDecodeError):
-        return False

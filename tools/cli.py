@@ -25,7 +25,7 @@ VIEWER_MODULES = ("rerun", "matplotlib", "pyarrow")
 without them."""
 # subcommand -> (module, one-line help); modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "sim": ("tools.simulate", "run one offline closed-loop simulation"),
+    "sim": ("tools.simulate", "run one offline closed-loop simulation; 'sim serve': the online simulator"),
     "montecarlo": ("tools.montecarlo", "run many simulations at once (numpy batch)"),
     "paper": ("tools.paper", "reproduce the paper's figures and claims"),
     "tune": ("tools.tune", "derive Ω_l thresholds from noise bounds"),

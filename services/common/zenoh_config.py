@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,6 @@ class ZenohSettings:
     overrides: tuple[tuple[str, str], ...] = ()
     scouting: bool = False
     root: str = "fleet"
-    extra: dict[str, Any] = field(default_factory=dict)
     tls: Path | None = None
     """A security folder: connect securely, as ``identity``."""
     identity: str | None = None

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 SteeringForm = Literal["derived", "printed"]
@@ -247,8 +247,3 @@ def thresholds_from_noise(noise: NoiseBounds, gains: Gains) -> DerivedThresholds
     eps_p = eps_rho + noise.speed / gains.k_v
     eps_theta = ((gains.k_phi + 1.0) * eps_alpha + eps_p * noise.steer) / gains.k_phi
     return DerivedThresholds(eps_rho, eps_phi, eps_alpha, eps_p, eps_theta)
-
-
-def with_thresholds(gains: Gains, derived: DerivedThresholds) -> Gains:
-    """``gains`` with ε_p and ε_θe replaced by the derived values (kept > 0)."""
-    return replace(gains, eps_p=max(derived.eps_p, 1e-6), eps_theta=max(derived.eps_theta, 1e-6))

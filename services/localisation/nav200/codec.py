@@ -47,13 +47,6 @@ class TelegramError(Nav200Error, ValueError):
     """A telegram that cannot be encoded or parsed."""
 
 
-class ChecksumError(TelegramError):
-    def __init__(self, expected: int, actual: int) -> None:
-        super().__init__(f"bad BCC: expected 0x{expected:02X}, got 0x{actual:02X}")
-        self.expected = expected
-        self.actual = actual
-
-
 def bcc(data: bytes | bytearray | memoryview) -> int:
     """XOR of all bytes."""
     return reduce(lambda a, b: a ^ b, bytes(data), 0)

@@ -17,7 +17,6 @@ PARITY = "E"
 BYTESIZE = 8
 STOPBITS = 1
 ERROR_FUNCTION = "E"
-ENTER_FUNCTION = "A"
 ANGLE_COUNTS = 65536
 """16-bit binary angle: 65536 counts = 360°, counter-clockwise."""
 NO_POSITION_CODES = frozenset({0xFE, 0xFF})
