@@ -152,9 +152,11 @@ class ControllerService:
             self._emit(out, statuses, now)
 
     def _implausible(self, reason: str, pose: Pose2D, now: int) -> None:
-        """A pose the truck cannot be at: dropped and counted; a run of them stops the truck and aborts the goal."""
+        """A pose the truck cannot be at: dropped and counted, and the drive set to zero at once (the controller
+        no longer knows where the truck is; the next plausible pose drives again); a run of them aborts the goal."""
         self.runtime.health.reject(reason, f"({pose.x:.3f}, {pose.y:.3f}, {pose.theta:.3f}) refused")
         if not self.pose_check.run_reached:
+            self._emit(self.tracker.zero(f"implausible pose ({reason}): holding still"), [], now)
             return
         run = self.pose_check.run
         self.pose_check.restart()

@@ -177,7 +177,9 @@ def _wait(predicate: Callable[[], bool], timeout: float, interval: float = 0.02)
 
 
 def prepare(lab: FaultLab) -> None:
-    """No goal, the truck at rest at the start pose, the controller taking its poses."""
+    """No goal, the truck at rest at the start pose, the controller taking its poses, the PLC link exchanging (a
+    link the last fault broke may take a few seconds to come back: that was the last fault's to judge)."""
+    _wait(lambda: time.monotonic() - lab.feedback_at < 0.3, 15.0)
     lab.request("cancel")
     _wait(lambda: lab.speed() == 0.0, 10.0)
     x, y, _ = lab.truck.pose()

@@ -99,6 +99,8 @@ class FaultLab:
         self.statuses: list[GoalStatus] = []
         self.states: deque[ControllerState] = deque(maxlen=1000)
         self.feedback: ActuatorFeedback | None = None
+        self.feedback_at = 0.0
+        """When the last feedback arrived (monotonic s)."""
         self.last_cmd: dict[str, Any] = {}
         self.session: Any = None
         self._log: IO[bytes] = (folder / "lab.log").open("ab")
@@ -241,6 +243,7 @@ class FaultLab:
     def _on_feedback(self, sample: Any) -> None:
         with contextlib.suppress(MessageRejected):
             self.feedback = decode(ActuatorFeedback, sample.payload.to_bytes())
+            self.feedback_at = time.monotonic()
 
     def _on_cmd(self, sample: Any) -> None:
         with contextlib.suppress(MessageRejected):
