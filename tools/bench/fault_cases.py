@@ -114,12 +114,20 @@ def _reopen_plc(lab: FaultLab) -> None:
     lab.plc_wire.start()
 
 
-class _Flood:
-    """Malformed and foreign payloads on the truck's keys, as fast as the lab can put them."""
+FLOOD_RATE = 5_000.0
+"""Malformed messages a second in the flood: a fixed rate, so the fault is the same on any machine (as fast as
+the lab could put them, it measured how much CPU the lab got; 10,000 of each kind per key are the malformed-flood
+test's). A peer flooding the bus without limit is the access control's to stop: on a secured bus the router
+drops every one of these puts."""
 
-    def __init__(self) -> None:
+
+class _Flood:
+    """Malformed and foreign payloads on the truck's keys, ``FLOOD_RATE`` a second."""
+
+    def __init__(self, rate: float = FLOOD_RATE) -> None:
         self.stop = threading.Event()
         self.sent = 0
+        self.rate = rate
 
     def start(self, lab: FaultLab) -> None:
         self.stop.clear()
@@ -135,10 +143,14 @@ class _Flood:
         ]
 
         def run() -> None:
+            begin = time.monotonic()
             while not self.stop.is_set():
                 for key, payload in payloads:
                     lab.put(key, payload)
                     self.sent += 1
+                ahead = self.sent / self.rate - (time.monotonic() - begin)
+                if ahead > 0.002:
+                    time.sleep(ahead)
 
         threading.Thread(target=run, daemon=True).start()
 
