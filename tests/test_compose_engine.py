@@ -26,8 +26,12 @@ def _no_engine() -> str | None:
     return None
 
 
+NO_ENGINE = _no_engine()
+"""Why the engine test cannot run here (probed once, at collection), or None."""
+
+
 @pytest.mark.timeout(900)
-@pytest.mark.skipif(_no_engine() is not None, reason=str(_no_engine()))
+@pytest.mark.skipif(NO_ENGINE is not None, reason=str(NO_ENGINE))
 def test_the_secure_compose_stack_runs_in_docker(tmp_path: Path) -> None:
     out = subprocess.run(
         ["bash", str(REPO / "tools" / "compose-smoke.sh"), str(REPO), str(tmp_path / "compose")],

@@ -133,25 +133,18 @@ class FleetPlan:
 def ensure_security(plan: FleetPlan) -> str:
     """The plan's security folder made, or made again for a changed fleet (its CA kept); what was done."""
     assert plan.security is not None
-    from tools.security.config import FLEET_FILE
+    from schemas.acl import Fleet
+    from tools.security import folder
+    from tools.security.config import FLEET_FILE, load_fleet
 
-    fleet_file = plan.security / FLEET_FILE
-    wanted = {"vehicles": plan.vehicles, "root": plan.root}
     try:
-        current = json.loads(fleet_file.read_text())
-    except (OSError, ValueError):
-        current = {}
-    if (plan.security / "router.json5").is_file() and all(current.get(k) == v for k, v in wanted.items()):
+        operators = load_fleet(plan.security / FLEET_FILE).operators  # the folder's operators are kept
+    except ValueError:
+        operators = ("default",)
+    fleet = Fleet(tuple(plan.vehicles), operators, plan.root)
+    if folder.holds(plan.security, fleet):
         return f"security: {plan.security} (existing certificates)"
-    from tools.security.main import main as security_main
-
-    plan.security.mkdir(parents=True, exist_ok=True, mode=0o700)
-    request = plan.security / "fleet-request.json"
-    request.write_text(json.dumps({**wanted, "operators": current.get("operators", ["default"])}))
-    listen = plan.router.replace("tls/localhost:", "tls/127.0.0.1:")
-    code = security_main(["init", "--fleet", str(request), "--out", str(plan.security), "--listen", listen])
-    if code != 0:
-        raise ValueError(f"could not make the certificates in {plan.security}")
+    folder.make(plan.security, fleet, listen=(plan.router.replace("tls/localhost:", "tls/127.0.0.1:"),))
     return f"security: certificates and the router's ACL made in {plan.security}"
 
 

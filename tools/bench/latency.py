@@ -329,14 +329,13 @@ def truck_groups(names: list[str], per_process: int) -> dict[str, list[str]]:
 def make_security(folder: Path, vehicles: tuple[str, ...], per_process: int = 1) -> Path:
     """Certificates and the router's ACL for ``vehicles`` (and their groups of ``per_process``, when more than
     one) and the bench's own identity, in ``folder/security``."""
-    from tools.security.main import main as security
+    from schemas.acl import Fleet
+    from tools.security import folder as security
 
-    fleet = folder / "bench-fleet.json"
     groups = truck_groups(list(vehicles), per_process) if per_process > 1 else {}
-    fleet.write_text(json.dumps({"vehicles": list(vehicles), "groups": groups}))
+    fleet = Fleet(vehicles, groups=tuple((name, tuple(members)) for name, members in groups.items()), bench=True)
     out = folder / "security"
-    if security(["init", "--fleet", str(fleet), "--out", str(out), "--bench"]) != 0:
-        raise RuntimeError("forkfleet security init failed")
+    security.make(out, fleet)
     return out
 
 

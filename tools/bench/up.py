@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import signal
@@ -64,13 +63,11 @@ def launch_once(folder: Path, security: Path | None = None) -> tuple[float, floa
 
 def make_certificates(folder: Path) -> float:
     """The certificates ``up --secure --vehicles 2`` uses, made once (s)."""
-    from tools.security.main import main as security
+    from schemas.acl import Fleet
+    from tools.security import folder as security
 
-    fleet = folder / "fleet.json"
-    fleet.write_text(json.dumps({"vehicles": ["forklift-1", "forklift-2"], "root": "fleet"}))
     begin = time.monotonic()
-    if security(["init", "--fleet", str(fleet), "--out", str(folder / "security")]) != 0:
-        raise RuntimeError("forkfleet security init failed")
+    security.make(folder / "security", Fleet(("forklift-1", "forklift-2")))
     return time.monotonic() - begin
 
 

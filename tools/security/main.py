@@ -18,25 +18,14 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import os
-import secrets
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-from schemas.acl import Fleet
-from services.common.tls import CA_CERT, ROUTER, check_identity, credentials_path
-from tools.security.config import (
-    DEFAULT_LISTEN,
-    FLEET_FILE,
-    PASSWORDS,
-    Auth,
-    load_fleet,
-    router_config,
-    save_fleet,
-    write_router_config,
-)
-from tools.security.pki import CA_KEY, ROUTER_NAMES, Authority, issue, issue_router, load_authority, new_authority
+from services.common.tls import CA_CERT, ROUTER, check_identity
+from tools.security import folder
+from tools.security.config import DEFAULT_LISTEN, load_fleet
+from tools.security.pki import CA_KEY, Authority, issue, issue_router, load_authority, router_hosts
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -77,36 +66,29 @@ def _router_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--paths-as", type=Path, help="where DIR is mounted for the router (e.g. in a container)")
 
 
-def _authority(args: argparse.Namespace) -> Authority:
+def _authority(args: argparse.Namespace) -> Authority | None:
+    """The site's CA when given (its certificate copied into the folder), else None: the folder's own."""
     if (args.ca_cert is None) != (args.ca_key is None):
         raise ValueError("--ca-cert and --ca-key go together")
-    if args.ca_cert is not None:
-        return load_authority(args.ca_cert, args.ca_key)
-    if (args.out / CA_CERT).is_file() and (args.out / CA_KEY).is_file():
-        return load_authority(args.out / CA_CERT, args.out / CA_KEY)  # init again: keep the CA, reissue
-    return new_authority(args.out)
+    if args.ca_cert is None:
+        return None
+    ca = load_authority(args.ca_cert, args.ca_key)
+    args.out.mkdir(parents=True, exist_ok=True, mode=0o700)
+    (args.out / CA_CERT).write_bytes(args.ca_cert.read_bytes())
+    return ca
 
 
 def init(args: argparse.Namespace) -> int:
     fleet = load_fleet(args.fleet)
     if args.bench:
         fleet = replace(fleet, bench=True)
-    if args.keep and _holds(args.out, fleet):
+    if args.keep and folder.holds(args.out, fleet):
         print(f"{args.out}: certificates for this fleet already there (--keep): nothing done")
         return 0
-    ca = _authority(args)
-    args.out.mkdir(parents=True, exist_ok=True, mode=0o700)
-    if args.ca_cert is not None:
-        (args.out / CA_CERT).write_bytes(args.ca_cert.read_bytes())
-    hosts = tuple(dict.fromkeys((*ROUTER_NAMES, *args.host)))
-    issue_router(ca, args.out, hosts=hosts, days=args.days)
+    hosts = folder.make(
+        args.out, fleet, _authority(args), tuple(args.listen), tuple(args.host), args.auth, args.days, args.paths_as
+    )
     identities = fleet.identities()
-    if args.auth == "tls":
-        for identity in identities:
-            issue(ca, identity, args.out, days=args.days)
-    else:
-        _passwords(args.out, identities)
-    _write_config(args, fleet, args.auth)
     print(
         f"{args.out}: CA {'(yours)' if args.ca_cert else '(development)'}, router certificate for "
         f"{', '.join(hosts)}, {len(identities)} identities by {'certificate' if args.auth == 'tls' else 'password'} "
@@ -115,41 +97,11 @@ def init(args: argparse.Namespace) -> int:
     return 0
 
 
-def _holds(folder: Path, fleet: Fleet) -> bool:
-    try:
-        return (folder / "router.json5").is_file() and load_fleet(folder / FLEET_FILE) == fleet
-    except ValueError:
-        return False
-
-
-def _passwords(folder: Path, identities: list[str]) -> None:
-    lines = []
-    for identity in identities:
-        password = secrets.token_urlsafe(24)
-        lines.append(f"{identity}:{password}")
-        _private(credentials_path(folder, identity), f"{identity}:{password}\n")
-    _private(folder / PASSWORDS, "\n".join(lines) + "\n")
-
-
-def _private(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as out:
-        out.write(text)
-    os.chmod(path, 0o600)
-
-
-def _write_config(args: argparse.Namespace, fleet: Fleet, auth: Auth) -> None:
-    listen = tuple(args.listen) or (DEFAULT_LISTEN,)
-    write_router_config(args.out, router_config(args.out, fleet, listen, auth, args.paths_as))
-    save_fleet(args.out, fleet)
-
-
 def reissue(args: argparse.Namespace) -> int:
     identity = args.identity if args.identity == ROUTER else check_identity(args.identity)
     ca = load_authority(args.out / CA_CERT, args.out / CA_KEY)
     if identity == ROUTER:
-        path = issue_router(ca, args.out, hosts=tuple(dict.fromkeys((*ROUTER_NAMES, *args.host))), days=args.days)
+        path = issue_router(ca, args.out, hosts=router_hosts(tuple(args.host)), days=args.days)
     else:
         path = issue(ca, identity, args.out, days=args.days)
     print(f"{path}: new certificate and key for {identity}; restart that process to use them")
@@ -158,7 +110,7 @@ def reissue(args: argparse.Namespace) -> int:
 
 def acl(args: argparse.Namespace) -> int:
     fleet = load_fleet(args.fleet)
-    _write_config(args, fleet, args.auth)
+    folder.write_config(args.out, fleet, tuple(args.listen), args.auth, args.paths_as)
     print(f"{args.out / 'router.json5'}: {len(fleet.identities())} identities; restart the router to apply it")
     return 0
 

@@ -40,14 +40,18 @@ def _now() -> dt.datetime:
     return dt.datetime.now(dt.UTC)
 
 
-def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
+def write_private(path: Path, data: bytes) -> None:
+    """``data`` into ``path``, readable by its owner only (its folder made 0700 if new)."""
     path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    pkcs8 = serialization.PrivateFormat.PKCS8
-    data = key.private_bytes(serialization.Encoding.PEM, pkcs8, serialization.NoEncryption())
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "wb") as out:
         out.write(data)
     os.chmod(path, 0o600)  # an existing file keeps its mode through O_CREAT
+
+
+def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
+    pkcs8 = serialization.PrivateFormat.PKCS8
+    write_private(path, key.private_bytes(serialization.Encoding.PEM, pkcs8, serialization.NoEncryption()))
 
 
 def _write_cert(path: Path, cert: x509.Certificate) -> None:
@@ -150,6 +154,11 @@ def issue(
     _write_key(key_path(folder, name), key)
     _write_cert(cert_path(folder, name), cert)
     return cert_path(folder, name)
+
+
+def router_hosts(extra: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The names the router's certificate is good for: the defaults and ``extra``, each once."""
+    return tuple(dict.fromkeys((*ROUTER_NAMES, *extra)))
 
 
 def issue_router(ca: Authority, folder: Path, hosts: tuple[str, ...] = ROUTER_NAMES, days: int = 365) -> Path:
