@@ -15,6 +15,7 @@ from schemas.fleet import (
 from schemas.keys import DEFAULT_ROOT, KEY_TABLE, KeyMatch, KeySpec, match_key, model_for_key
 from schemas.messages import (
     ActuatorFeedback,
+    ControllerKind,
     ControllerState,
     DriveCommand,
     EStop,
@@ -53,6 +54,7 @@ __all__ = [
     "FLEET_WIDE",
     "KEY_TABLE",
     "ActuatorFeedback",
+    "ControllerKind",
     "ControllerParams",
     "ControllerState",
     "DispatchReply",

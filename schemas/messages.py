@@ -5,6 +5,7 @@ Units are SI (m, rad, m/s, s); stamps are integer nanoseconds since the Unix epo
 
 from __future__ import annotations
 
+from enum import StrEnum
 from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
@@ -31,7 +32,20 @@ from schemas.common import (
     VehicleOrFleet,
 )
 
-ControlMode = Literal["global", "local", "settled", "stopped", "reverse", "pivot", "staging"]
+
+class ControllerKind(StrEnum):
+    """The controllers a truck can run (``docs/design.md`` §4)."""
+
+    HYBRID = "hybrid"
+    """The paper's hybrid law (28): global steering (13) outside Ω_l, local steering (25) inside."""
+    GLOBAL = "global"
+    """The paper's global law (13) alone."""
+    ROBUST = "robust"
+    """The hybrid law with what a truck needs to arrive from anywhere: a pose filter, reversing, staging."""
+
+
+ControlMode = Literal["global", "local", "settled", "staging", "stopped"]
+"""What the controller is doing (the wire names of ``services.controller.modes.Mode``)."""
 GoalId = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.:-]+$")]
 PoseSource = Literal["nav200", "sim", "truth", "replay"]
 GoalState = Literal["accepted", "active", "succeeded", "aborted", "canceled"]
@@ -113,7 +127,8 @@ class Goal(Message):
     tolerance_position: TolerancePosition = 0.05
     tolerance_heading: ToleranceHeading = 0.02
     queue: Literal["replace", "enqueue"] = "replace"
-    controller: Literal["hybrid", "global", "robust"] | None = None
+    controller: ControllerKind | None = Field(default=None, strict=False)
+    """The controller for this goal; ``None``: the truck's configured one."""
     timeout: float | None = Field(default=None, gt=0.0, le=86_400.0, description="s")
     max_age: MaxAge = DEFAULT_MAX_AGE
     """The sender waits this long for the reply: a receiver that gets the goal later refuses it."""

@@ -2,7 +2,7 @@
 when present, the PLC's motor loops) integrated every ``plant_step``.
 
 One loop body serves a single run (Python floats, with a recorded trajectory) and a batch (numpy arrays, one
-element per run); both call the same control law (``services.controller.law.update``).
+element per run); both call the same controller step (``services.controller.controllers``).
 """
 
 from __future__ import annotations
@@ -15,8 +15,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from services.controller.backend import Real
-from services.controller.law import MODE_LOCAL, Command, Goal2D, initial_state, update, wrap_angle
+from services.common.numeric import Real, wrap_angle
+from services.controller.command import Command, Goal2D
+from services.controller.controllers import controller
+from services.controller.modes import Mode
 from services.controller.params import ControlParams
 from sim.disturbances import InputDisturbance, MeasurementNoise, NoiseDraw, draw_noise
 from sim.motors import MotorLimits, MotorState, motors_step
@@ -84,7 +86,7 @@ class Metrics:
         self.previous_local: Any = None
 
     def sample(self, k: int, t: float, x: Real, y: Real, theta: Real, command: Command) -> None:
-        local = np.equal(command.mode, MODE_LOCAL)
+        local = np.equal(command.mode, Mode.LOCAL)
         if self.previous_delta is not None and k >= self.tail_start:
             self.tail_variation = self.tail_variation + np.abs(command.delta - self.previous_delta)
         if k >= self.tail_start:
@@ -135,7 +137,8 @@ def _loop(
     params, motors = scenario.params, scenario.motors
     goal = Goal2D(*scenario.goal, tolerance=scenario.tolerance)
     x, y, theta = start
-    law_state = initial_state(shape)
+    law = controller(params.controller)
+    law_state = law.initial_state(shape)
     motor_state = MotorState() if not shape else MotorState(*(np.zeros(shape) for _ in range(4)))
     metrics = Metrics(scenario, shape)
     dt, substeps = scenario.plant_step, scenario.substeps
@@ -145,7 +148,7 @@ def _loop(
         meas = noise.measurement[k]
         measured = (x + meas[0], y + meas[1], wrap_angle(theta + meas[2]))
         odometry = (motor_state.v, motor_state.delta) if motors is not None else None
-        law_state, command = update(law_state, *measured, goal, params, scenario.control_period, odometry)
+        law_state, command = law.step(law_state, measured, goal, params, scenario.control_period, odometry)
         metrics.sample(k, t, x, y, theta, command)
         if on_sample is not None:
             on_sample(k, t, (x, y, theta), measured, command, motor_state)

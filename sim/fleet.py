@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from services.common.numeric import wrap_angle
 from services.common.timer import LoopTimer
-from services.controller.law import wrap_angle
 from sim.disturbances import InputDisturbance
 from sim.nav200.config import EmulatorConfig
 from sim.nav200.emulator import Nav200Emulator

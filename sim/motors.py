@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.controller.backend import Real, backend
+from services.common.numeric import Real, backend
 
 
 @dataclass(frozen=True)

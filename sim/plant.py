@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.controller.backend import Real
-from services.controller.law import wrap_angle
+from services.common.numeric import Real, wrap_angle
 
 WHEELBASE = 1.2
 """l of the paper's truck, m."""

@@ -9,7 +9,8 @@ from dataclasses import replace
 import numpy as np
 
 from schemas import Goal, Pose2D
-from services.controller.goals import ControllerConfig, GoalTracker
+from services.controller.config import ControllerConfig
+from services.controller.goals import GoalTracker
 from sim.motors import MotorLimits, MotorState, motors_step
 from sim.plant import kinematics_step
 

@@ -10,21 +10,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from services.common.numeric import wrap_angle
+from services.controller.command import Command, Goal2D
+from services.controller.controllers import controller
 from services.controller.law import (
-    MODE_GLOBAL,
-    MODE_LOCAL,
-    MODE_SETTLED,
-    Goal2D,
     Navigation,
     drive_speed,
     in_local_set,
-    initial_state,
     navigation,
     steer_global,
     steer_local,
-    update,
-    wrap_angle,
 )
+from services.controller.modes import Mode
+from services.controller.paper_laws import PaperState, paper_initial_state
 from services.controller.params import (
     ControlParams,
     Gains,
@@ -33,6 +31,18 @@ from services.controller.params import (
     gain_set,
     thresholds_from_noise,
 )
+
+
+def initial_state(shape: tuple[int, ...] = ()) -> PaperState:
+    return paper_initial_state(shape)
+
+
+def update(  # type: ignore[no-untyped-def]
+    state: PaperState, x, y, theta, goal: Goal2D, params: ControlParams, dt: float
+) -> tuple[PaperState, Command]:
+    """One sample of the controller ``params`` names (the paper's two laws here), as the closed loop runs it."""
+    return controller(params.controller).step(state, (x, y, theta), goal, params, dt, None)
+
 
 SIM = gain_set("paper-sim")
 EXP = gain_set("paper-experiment")
@@ -121,7 +131,7 @@ def test_singular_points_give_finite_steering(rho: float, alpha: float, phi: flo
 
 def test_at_the_goal_the_command_is_zero() -> None:
     _, cmd = update(initial_state(), 0.0, 0.0, 0.0, Goal2D(0.0, 0.0, 0.0), ControlParams(gains=EXP), 0.1)
-    assert float(cmd.v) == 0.0 and float(cmd.delta) == 0.0 and int(cmd.mode) == MODE_LOCAL
+    assert float(cmd.v) == 0.0 and float(cmd.delta) == 0.0 and int(cmd.mode) == Mode.LOCAL
 
 
 def test_goal_behind_the_truck_steers_to_the_stop_as_the_paper_law_does() -> None:
@@ -135,12 +145,12 @@ def test_hybrid_switches_to_local_inside_omega_l_only() -> None:
     _, inside = update(initial_state(), -0.05, 0.0, 0.02, Goal2D(0, 0, 0), params, 0.1)
     _, outside = update(initial_state(), -0.5, 0.0, 0.02, Goal2D(0, 0, 0), params, 0.1)
     _, wrong_heading = update(initial_state(), -0.05, 0.0, 0.2, Goal2D(0, 0, 0), params, 0.1)
-    assert int(inside.mode) == MODE_LOCAL
-    assert int(outside.mode) == MODE_GLOBAL and int(wrong_heading.mode) == MODE_GLOBAL
+    assert int(inside.mode) == Mode.LOCAL
+    assert int(outside.mode) == Mode.GLOBAL and int(wrong_heading.mode) == Mode.GLOBAL
     _, global_only = update(
         initial_state(), -0.05, 0.0, 0.02, Goal2D(0, 0, 0), replace(params, controller="global"), 0.1
     )
-    assert int(global_only.mode) == MODE_GLOBAL
+    assert int(global_only.mode) == Mode.GLOBAL
 
 
 def test_hysteresis_keeps_the_local_set_until_the_wider_boundary() -> None:
@@ -161,19 +171,19 @@ def test_settle_holds_zero_speed_and_steering_until_released() -> None:
     for k in range(6):
         state, cmd = update(state, -0.01, 0.001 * (-1) ** k, 0.005, goal, params, 0.1)
         modes.append(int(cmd.mode))
-    assert modes[:2] == [MODE_LOCAL, MODE_LOCAL] and modes[-1] == MODE_SETTLED
+    assert modes[:2] == [Mode.LOCAL, Mode.LOCAL] and modes[-1] == Mode.SETTLED
     held = float(cmd.delta)
     state, cmd = update(state, -0.015, -0.004, 0.008, goal, params, 0.1)
     assert float(cmd.v) == 0.0 and float(cmd.delta) == held
     state, cmd = update(state, -0.2, 0.0, 0.0, goal, params, 0.1)
-    assert int(cmd.mode) != MODE_SETTLED and float(cmd.v) > 0
+    assert int(cmd.mode) != Mode.SETTLED and float(cmd.v) > 0
 
 
 def test_settle_is_off_by_default() -> None:
     state = initial_state()
     for _ in range(50):
         state, cmd = update(state, -0.001, 0.0, 0.001, Goal2D(0, 0, 0), ControlParams(gains=EXP), 0.1)
-    assert int(cmd.mode) == MODE_LOCAL
+    assert int(cmd.mode) == Mode.LOCAL
 
 
 def test_thresholds_from_noise_follow_the_inequalities() -> None:
@@ -290,5 +300,5 @@ def test_float_backend_equals_array_backend(params: ControlParams) -> None:
         xs = xs + 0.1 * v * np.cos(ths)
         ys = ys + 0.1 * v * np.sin(ths)
         ths = ths + 0.1 * v * np.tan(delta) / EXP.l
-    assert (MODE_LOCAL in modes_seen) == (params.controller == "hybrid")
-    assert (MODE_SETTLED in modes_seen) == params.options.settle
+    assert (Mode.LOCAL in modes_seen) == (params.controller == "hybrid")
+    assert (Mode.SETTLED in modes_seen) == params.options.settle

@@ -311,7 +311,7 @@ def test_liveliness_keys_carry_no_model_and_root_is_configurable() -> None:
 
 def test_controller_params_carry_every_setting_a_controller_publishes() -> None:
     from schemas import ControllerParams
-    from services.controller.goals import ControllerConfig
+    from services.controller.config import ControllerConfig
     from services.controller.service import controller_params
 
     message = controller_params(ControllerConfig(vehicle="f1", controller="robust"), 1)

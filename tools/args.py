@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from services.controller.law import wrap_angle
+from services.common.numeric import wrap_angle
 
 
 def parse_angle(text: str) -> float:

@@ -25,8 +25,8 @@ from typing import Any
 
 from schemas import DispatchReply, Goal, GoalStatus, MessageRejected, decode, now_ns
 from schemas.keys import DISPATCH_GOAL
+from services.common.numeric import wrap_angle
 from services.common.zenoh_config import client_config, free_port
-from services.controller.law import wrap_angle
 from tools.replay.read import ReadReport, read_files
 
 GOALS = {

@@ -331,7 +331,7 @@ def load_plan(args: argparse.Namespace) -> FleetPlan:
         if not plan.router.startswith("tls/"):
             raise ValueError(f"--secure needs a tls/ router endpoint, not {plan.router}")
     if "controller" in data:
-        from services.controller.goals import ControllerConfig
+        from services.controller.config import ControllerConfig
 
         ControllerConfig.from_dict(data["controller"], names[0])  # validate before starting anything
         path = args.logs / "controller.json"

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from services.controller.law import wrap_angle
+from services.common.numeric import wrap_angle
 from tools.analysis import GoalRun, Recording, load
 from tools.args import report_missing_files
 from tools.report_figure import plot_goal

@@ -16,6 +16,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from schemas import ControllerKind
 from services.controller.params import ControlParams, Options, gain_set
 from sim.closed_loop import TRAJECTORY_COLUMNS, RunResult, Scenario, simulate
 from sim.disturbances import (
@@ -46,7 +47,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", required=True, choices=sorted(SCENARIOS), help="named scenario")
     parser.add_argument(
         "--controller",
-        choices=("hybrid", "global", "robust"),
+        choices=[kind.value for kind in ControllerKind],
         help="hybrid law (28), global (18), or robust (beyond the paper: arrives from any start pose)",
     )
     parser.add_argument("--gains", help="gain set: paper-sim or paper-experiment")

@@ -24,9 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from schemas import ControllerKind
 from schemas.keys import check_vehicle
-from services.controller.goals import ControllerConfig
-from services.controller.law import wrap_angle
+from services.common.numeric import wrap_angle
+from services.controller.config import ControllerConfig
 from services.controller.params import ControlParams
 from sim.closed_loop import RunResult, simulate_with_noise
 from sim.disturbances import NoiseDraw
@@ -257,7 +258,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE.mcap")
     parser.add_argument("--vehicle", required=True)
-    parser.add_argument("--mode", choices=("hybrid", "global", "robust"), help="controller to try (default hybrid)")
+    parser.add_argument(
+        "--mode", choices=[kind.value for kind in ControllerKind], help="controller to try (default hybrid)"
+    )
     parser.add_argument("--gains", type=Path, help="controller settings JSON (as for `forkfleet controller --config`)")
     parser.add_argument("--save", type=Path, required=True, metavar="OUT.rrd")
     parser.add_argument("--json", action="store_true", help="print the differences as JSON")

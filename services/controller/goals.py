@@ -5,108 +5,22 @@ publishes what it returns.
 
 from __future__ import annotations
 
-import json
 import math
 from collections import deque
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from schemas import EStop, Goal, GoalReply, GoalStatus, Pose2D
 from services.common.estop import EStopHolds, EStopResult
-from services.common.limits import PAPER_TRUCK, DriveLimits
-from services.controller.law import MODE_NAMES, Goal2D, LawState, initial_state, update, wrap_angle
-from services.controller.params import GAIN_SETS, ControlParams, Gains, Options, RobustOptions, gain_set
-from services.controller.robust_state import REASONS
+from services.common.numeric import wrap_angle
+from services.controller.command import Goal2D
+from services.controller.config import ControllerConfig, validate_goal
+from services.controller.controllers import controller
+from services.controller.modes import Mode, Reason
+from services.controller.params import ControlParams
 
-ControllerKind = Literal["hybrid", "global", "robust"]
-MODE_NAME = dict(enumerate(MODE_NAMES))
 MAX_QUEUED = 100
 """Goals a controller queues at most (a bus-facing state: bounded)."""
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    vehicle: str
-    controller: ControllerKind = "hybrid"
-    gains: Gains = field(default_factory=lambda: gain_set("paper-experiment"))
-    options: Options = field(default_factory=Options)
-    robust: RobustOptions = field(default_factory=RobustOptions)
-    workspace: tuple[float, float, float, float] = (-100.0, 100.0, -100.0, 100.0)
-    """x_min, x_max, y_min, y_max of reachable goals, m (poses are plausible within it plus a margin)."""
-    limits: DriveLimits = PAPER_TRUCK
-    """The truck's limits: every command is clamped to them (as the plc clamps again)."""
-    min_tolerance_position: float = 0.01
-    """The NAV200 sees 8 mm: a goal asking for less cannot be confirmed."""
-    min_tolerance_heading: float = 0.003
-    pose_timeout: float = 0.25
-    """s without a valid pose after which the command is zero."""
-    abort_after: float = 2.0
-    """A goal is aborted when no valid pose has arrived for this long, or the plc has been silent or faulted."""
-    success_dwell: float = 1.0
-    goal_timeout: float = 300.0
-    control_period: float = 0.1
-    controllers: tuple[str, ...] = ("hybrid", "global", "robust")
-    """Controllers a goal may ask for."""
-
-    @classmethod
-    def from_file(cls, path: Path, vehicle: str) -> ControllerConfig:
-        """A JSON config: ``{"controller", "gains": NAME | {...}, "options": {...}, "workspace": [...], ...}``."""
-        data: dict[str, Any] = json.loads(path.read_text())
-        return cls.from_dict(data, vehicle)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], vehicle: str) -> ControllerConfig:
-        data = dict(data)
-        known = set(cls.__dataclass_fields__) - {"vehicle"}
-        if unknown := set(data) - known:
-            raise ValueError(f"unknown controller settings: {sorted(unknown)}")
-        gains = data.pop("gains", "paper-experiment")
-        if isinstance(gains, str):
-            gains = gain_set(gains)
-        elif isinstance(gains, dict):
-            base = gain_set(gains.pop("set", "paper-experiment"))
-            gains = replace(base, **gains)
-        else:
-            raise ValueError(f"gains must be a set name ({', '.join(GAIN_SETS)}) or an object")
-        if "limits" in data:
-            data["limits"] = DriveLimits(**data["limits"])
-        options = Options(**data.pop("options", {}))
-        robust = RobustOptions(**data.pop("robust", {}))
-        if "workspace" in data:
-            data["workspace"] = tuple(float(v) for v in data["workspace"])
-            if len(data["workspace"]) != 4:
-                raise ValueError("workspace must be [x_min, x_max, y_min, y_max]")
-        if "controllers" in data:
-            data["controllers"] = tuple(data["controllers"])
-        config = cls(vehicle=vehicle, gains=gains, options=options, robust=robust, **data)
-        if config.controller not in config.controllers:
-            raise ValueError(f"controller {config.controller!r} is not among the allowed {config.controllers}")
-        return config
-
-
-def validate_goal(goal: Goal, config: ControllerConfig, busy_ids: set[str]) -> str | None:
-    """The reason a goal is refused, or ``None``."""
-    if goal.vehicle not in (config.vehicle, "any"):
-        return f"unknown vehicle {goal.vehicle!r}: this controller drives {config.vehicle!r}"
-    x_min, x_max, y_min, y_max = config.workspace
-    if not (x_min <= goal.x <= x_max and y_min <= goal.y <= y_max):
-        return f"goal ({goal.x:g}, {goal.y:g}) is outside the workspace x {x_min:g}…{x_max:g}, y {y_min:g}…{y_max:g}"
-    if goal.tolerance_position < config.min_tolerance_position:
-        return (
-            f"position tolerance {goal.tolerance_position:g} m is tighter than the sensor can see "
-            f"(at least {config.min_tolerance_position:g} m)"
-        )
-    if goal.tolerance_heading < config.min_tolerance_heading:
-        return (
-            f"heading tolerance {goal.tolerance_heading:g} rad is tighter than the sensor can see "
-            f"(at least {config.min_tolerance_heading:g} rad)"
-        )
-    if goal.controller is not None and goal.controller not in config.controllers:
-        return f"controller {goal.controller!r} is not available (allowed: {', '.join(config.controllers)})"
-    if goal.goal_id in busy_ids:
-        return f"goal id {goal.goal_id!r} is already in use"
-    return None
 
 
 @dataclass
@@ -115,11 +29,12 @@ class ActiveGoal:
     accepted_at: int
     started_at: int
     params: ControlParams
-    law: LawState = field(default_factory=initial_state)
+    state: Any
+    """The controller's memory (each controller has its own type)."""
     inside_since: int | None = None
     succeeded: bool = False
-    reason_code: int = 0
-    """The robust controller's last reported phase-change reason."""
+    reason_code: Reason = Reason.NONE
+    """The controller's last reported phase-change reason."""
 
 
 @dataclass(frozen=True)
@@ -226,25 +141,24 @@ class GoalTracker:
         if (now - active.started_at) / 1e9 > (goal.timeout or self.config.goal_timeout):
             statuses = [self._end("aborted", f"timeout after {(now - active.started_at) / 1e9:.0f} s", now, pose)]
             return self._hold("stopped", "goal timed out"), statuses + self._start_next(now)
-        active.law, cmd = update(
-            active.law,
-            pose.x,
-            pose.y,
-            pose.theta,
+        law = controller(active.params.controller)
+        active.state, cmd = law.step(
+            active.state,
+            (pose.x, pose.y, pose.theta),
             Goal2D(goal.x, goal.y, goal.theta, (goal.tolerance_position, goal.tolerance_heading)),
             active.params,
             self.config.control_period,
             odometry,
         )
         nav = cmd.nav
-        mode = MODE_NAME.get(int(cmd.mode), "global")
+        mode = Mode(int(cmd.mode)).label
         reason = ""
-        if active.law.robust is not None:
-            code = int(active.law.robust.reason)
+        if law.gives_reasons:
+            code = Reason(int(cmd.reason))
             if code != active.reason_code:
                 active.reason_code = code
-                reason = f"{self.last_mode} → {mode}: {REASONS[code]}"
-        elif mode != self.last_mode and self.last_mode in MODE_NAME.values():
+                reason = f"{self.last_mode} → {mode}: {code.text}"
+        elif self.last_mode not in (mode, Mode.STOPPED.label):
             change = {"local": "entered Ω_l", "settled": "inside the settle tolerance: zero speed"}
             reason = f"{self.last_mode} → {mode}: " + change.get(mode, "left Ω_l")
         self.last_mode = mode
@@ -303,7 +217,7 @@ class GoalTracker:
             self.config.options,
             self.config.robust,
         )
-        self.active = ActiveGoal(goal, accepted_at, now, params)
+        self.active = ActiveGoal(goal, accepted_at, now, params, controller(params.controller).initial_state(()))
         self.last_mode = "stopped"
         return [self._status(goal, "active", now, accepted_at=accepted_at, started_at=now)]
 

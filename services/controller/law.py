@@ -2,7 +2,8 @@
 
 Every function works on Python floats (with ``math``) and, element-wise, on numpy arrays of any shape (a batch
 of trucks), so the controller service and the vectorised simulator share one implementation
-(``services.controller.backend`` picks the operations by the inputs' type).
+(``services.common.numeric`` picks the operations by the inputs' type). The controllers built on it are in
+``services.controller.paper_laws`` (the paper's hybrid and global) and ``services.controller.robust``.
 
 Equations (numbers as in the paper):
 
@@ -21,34 +22,15 @@ V̇_g2 = −k_α α² cos δ of the derivation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
 
-from services.controller.backend import SCALAR, Flag, Real, backend
-from services.controller.params import ControlParams, Gains
-
-MODE_GLOBAL = 0
-MODE_LOCAL = 1
-MODE_SETTLED = 2
-MODE_STAGING = 3
-MODE_NAMES = ("global", "local", "settled", "staging")
+from services.common.numeric import SCALAR, Flag, Real, backend, wrap_angle
+from services.controller.params import Gains
 
 
-def wrap_angle(angle: Real) -> Real:
-    """Wrap to (−π, π]."""
-    xp = SCALAR if type(angle) is float else backend(angle)
-    value = float(angle) if xp is SCALAR else np.asarray(angle, dtype=float)
-    wrapped = np.pi - (np.pi - value) % (2.0 * np.pi)
-    # % may round up to 2π for inputs just above −π; fold that case back to π.
-    result: Real = xp.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
-    return result
-
-
-@dataclass(frozen=True)
-class Navigation:
+class Navigation(NamedTuple):
     """Navigation variables of the truck relative to the goal frame."""
 
     rho: Real
@@ -124,148 +106,3 @@ def in_local_set(nav: Navigation, gains: Gains, was_local: Flag = False, hystere
     stay = (nav.rho < gains.eps_p * grow) & (xp.abs(nav.theta_e) < gains.eps_theta * grow)
     inside: Flag = xp.where(was_local, stay, enter)
     return inside
-
-
-@dataclass(frozen=True)
-class LawState:
-    """The controller's memory between samples (scalars for one truck, arrays for a batch)."""
-
-    local: Flag = False
-    settled: Flag = False
-    settle_time: Real = 0.0
-    delta_hold: Real = 0.0
-    robust: Any = None
-    """``robust`` only: its ``RobustState`` (created on the first sample)."""
-
-
-def initial_state(shape: tuple[int, ...] = ()) -> LawState:
-    """A fresh memory: global mode, not settled."""
-    if shape == ():
-        return LawState()
-    return LawState(
-        local=np.zeros(shape, dtype=bool),
-        settled=np.zeros(shape, dtype=bool),
-        settle_time=np.zeros(shape),
-        delta_hold=np.zeros(shape),
-    )
-
-
-@dataclass(frozen=True)
-class Command:
-    """One sample's output: the saturated command and the signals behind it."""
-
-    v: Real
-    delta: Real
-    mode: int | NDArray[np.int64]
-    nav: Navigation
-    V_g: Real
-    V_l: Real
-
-
-@dataclass(frozen=True)
-class Goal2D:
-    x: Real
-    y: Real
-    theta: Real
-    tolerance: tuple[float, float] | None = None
-    """(m, rad) the goal asks for; ``robust`` settles inside half of it (else inside its own settle band)."""
-
-
-DIRECTION_HYSTERESIS = 0.6
-"""Switch direction only when the other frame's cost is below this share of the current one's."""
-
-
-def choose_reverse(was_reverse: Flag, x: Real, y: Real, theta: Real, goal: Goal2D, gains: Gains) -> Flag:
-    """Drive in reverse when the reversed truck reaches the goal more cheaply (with hysteresis)."""
-    forward = navigation(x, y, theta, goal.x, goal.y, goal.theta)
-    backward = navigation(x, y, theta + np.pi, goal.x, goal.y, goal.theta + np.pi)
-    xp = backend(forward.rho)
-    cost_f = gains.k_phi * forward.phi**2 + forward.alpha**2
-    cost_r = gains.k_phi * backward.phi**2 + backward.alpha**2
-    switch_to_reverse = cost_r < DIRECTION_HYSTERESIS * cost_f
-    switch_to_forward = cost_f < DIRECTION_HYSTERESIS * cost_r
-    wanted = xp.where(was_reverse, xp.logical_not(switch_to_forward), switch_to_reverse)
-    far = forward.rho > 2.0 * gains.eps_p
-    reverse: Flag = xp.where(far, wanted, was_reverse)
-    return reverse
-
-
-def update(
-    state: LawState,
-    x: Real,
-    y: Real,
-    theta: Real,
-    goal: Goal2D,
-    params: ControlParams,
-    dt: float,
-    odometry: tuple[Real, Real] | None = None,
-) -> tuple[LawState, Command]:
-    """One control sample: measured pose in, new memory and command out (no I/O, no clock).
-
-    ``hybrid`` and ``global`` are the paper's laws on the measurement. ``robust`` (beyond the paper, see
-    ``services.controller.robust``) runs the hybrid law on a filtered pose with direction choice, stall escape,
-    re-approach and a settled state; ``odometry`` (wheel speed, steering angle) feeds its filter, or it uses its
-    last command.
-    """
-    if params.controller == "robust":
-        return _update_robust(state, x, y, theta, goal, params, dt, odometry)
-    gains, options = params.gains, params.options
-    nav = navigation(x, y, theta, goal.x, goal.y, goal.theta)
-    xp = backend(nav.rho)
-    v = drive_speed(nav, gains)
-    local: Flag
-    delta_raw: Real
-    if params.controller == "hybrid":
-        local = in_local_set(nav, gains, state.local, options.hysteresis)
-        if xp is SCALAR:  # one truck: only the law in force (``where`` evaluates both)
-            delta_raw = steer_local(nav, v, gains) if local else steer_global(nav, v, gains)
-        else:
-            delta_raw = xp.where(local, steer_local(nav, v, gains), steer_global(nav, v, gains))
-    else:
-        local = np.zeros(np.shape(nav.rho), dtype=bool) if np.ndim(nav.rho) else False
-        delta_raw = steer_global(nav, v, gains)
-    delta = xp.clip(delta_raw, -gains.delta_max, gains.delta_max)
-    mode = xp.where(local, MODE_LOCAL, MODE_GLOBAL)
-
-    settled: Flag = state.settled
-    settle_time: Real = state.settle_time
-    if options.settle:
-        err_p, err_h = nav.rho, xp.abs(nav.theta_e)
-        inside = (err_p < options.settle_position) & (err_h < options.settle_heading)
-        settle_time = xp.where(inside, state.settle_time + dt, 0.0)
-        release = options.settle_release
-        outside = (err_p > release * options.settle_position) | (err_h > release * options.settle_heading)
-        settled = (state.settled & xp.logical_not(outside)) | (settle_time >= options.settle_dwell)
-        v = xp.where(settled, 0.0, v)
-        delta = xp.where(settled, state.delta_hold, delta)
-        mode = xp.where(settled, MODE_SETTLED, mode)
-
-    new_state = LawState(local=local, settled=settled, settle_time=settle_time, delta_hold=delta)
-    command = Command(v=v, delta=delta, mode=mode, nav=nav, V_g=lyapunov_global(nav, gains), V_l=lyapunov_local(nav))
-    return new_state, command
-
-
-def _update_robust(
-    state: LawState,
-    x: Real,
-    y: Real,
-    theta: Real,
-    goal: Goal2D,
-    params: ControlParams,
-    dt: float,
-    odometry: tuple[Real, Real] | None,
-) -> tuple[LawState, Command]:
-    from services.controller.robust import robust_initial_state, robust_update
-
-    inner = state.robust if state.robust is not None else robust_initial_state(np.shape(x))
-    inner, out = robust_update(inner, x, y, theta, (goal.x, goal.y, goal.theta), params, dt, odometry, goal.tolerance)
-    nav = Navigation(out.rho, out.phi, out.alpha, out.theta_e)
-    scalar = np.ndim(x) == 0
-    v, delta, mode = (float(out.v), float(out.delta), int(out.phase)) if scalar else (out.v, out.delta, out.phase)
-    new_state = LawState(
-        local=out.phase == MODE_LOCAL, settled=out.phase == MODE_SETTLED, delta_hold=delta, robust=inner
-    )
-    command = Command(
-        v=v, delta=delta, mode=mode, nav=nav, V_g=lyapunov_global(nav, params.gains), V_l=lyapunov_local(nav)
-    )
-    return new_state, command

@@ -16,9 +16,10 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+from schemas import ControllerKind
 from services.common.runtime import ServiceRuntime, check_vehicles, run_services, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
-from services.controller.goals import ControllerConfig
+from services.controller.config import ControllerConfig
 from services.controller.service import ControllerService
 
 
@@ -31,7 +32,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument("--config", type=Path, help="controller settings (JSON): controller, gains, options, ...")
     parser.add_argument(
-        "--controller", choices=("hybrid", "global", "robust"), help="override the configured controller"
+        "--controller", choices=[kind.value for kind in ControllerKind], help="override the configured controller"
     )
     parser.add_argument("--log-level", default="INFO")
     add_zenoh_arguments(parser)

@@ -6,6 +6,8 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+from schemas import ControllerKind
+
 SteeringForm = Literal["derived", "printed"]
 """``derived``: δ_g from eq. (13), k_α α / v. ``printed``: eq. (18) as printed, k_α α / (k_v v)."""
 
@@ -65,7 +67,8 @@ class Options:
 
 @dataclass(frozen=True)
 class RobustOptions:
-    """Settings of the ``robust`` controller (see ``services.controller.robust``). SI units."""
+    """Settings of the ``robust`` controller (see ``services.controller.robust``). SI units; every factor the
+    controller uses is one of them."""
 
     filter_gain_moving: float = 0.05
     """Least share of the position innovation taken per sample while the wheel turns ..."""
@@ -75,6 +78,13 @@ class RobustOptions:
     filter_heading_gain_still: float = 0.05
     filter_reset: float = 0.5
     """An innovation beyond this (m or rad) restarts the estimate at the measurement."""
+    still_speed: float = 1e-6
+    """The filter treats the truck as at rest below this wheel speed, m/s."""
+    direction_hysteresis: float = 0.6
+    """Switch the direction of travel only when the other frame's cost is below this share of the current one's
+    ..."""
+    direction_hold: float = 2.0
+    """... and never within this many ε_p of the target."""
     speed_gain: float = 0.75
     """Outside Ω_l, v = this gain × ρ cos α in place of k_v (the law's steering is unchanged), 1/s."""
     staging_speed_gain: float = 1.5
@@ -126,6 +136,8 @@ class RobustOptions:
     """Steering command slew limit, rad/s (the steering motor's rate)."""
     reapproach_radius: float = 0.3
     """Closer than this to the goal outside Ω_l (heading off): re-approach, m."""
+    off_axis_distance: float = 1.2
+    """A start further than this from the goal and off its approach cone goes via the staging pose, m."""
     stop_wait: float = 0.5
     """Stopped this long at the goal outside the settle tolerance: re-approach, s."""
     staging_distance: float = 1.5
@@ -136,26 +148,45 @@ class RobustOptions:
     corridor_heading: float = 0.3
     """... for a truck heading within this of the goal's heading × min(1, ρ / 1 m), rad ..."""
     corridor_heading_min: float = 0.02
-    """... but at least this (the local law has too little travel left to turn out more near the goal), rad."""
+    """... but at least this (the local law has too little travel left to turn out more near the goal), rad.
+    Once inside, the truck leaves the corridor only beyond ``corridor_stay_length`` × its length or
+    ``corridor_stay_width`` × its width and heading room."""
+    corridor_stay_length: float = 1.2
+    corridor_stay_width: float = 2.0
+    corridor_speed_share: float = 0.5
+    """The corridor's speed gain is at most this share of the lateral rate below (the offset shrinks faster than
+    the distance)."""
     axis_rate_share: float = 0.5
     """The corridor's heading reference −atan(k_y y) towards the axis uses k_y = r / |v|, the lateral offset
     decaying at r = this share of the local law's heading rate k_θ / k_v ..."""
     axis_gain_max: float = 8.0
-    """... at most this k_y, 1/m."""
+    """... at most this k_y, 1/m; the reference fades out from ε_p down to ``axis_fade_start`` × ε_p (inside,
+    the paper's (25) exactly)."""
+    axis_fade_start: float = 0.5
     trim_distance: float = 0.5
     """A truck stopped on the axis with only a small heading error backs off this far and comes in again, m."""
     trim_lateral: float = 0.004
     """... if its lateral offset is below this (else it re-approaches from the staging pose), m."""
     staging_exit: float = 0.5
-    """On the way to the staging pose, the goal is approached once inside this share of its corridor."""
+    """On the way to the staging pose, the goal is approached once inside this share of its corridor (and
+    further from it than ``staging_skip_share`` × the staging distance)."""
+    staging_skip_share: float = 0.5
+    pursuit_min_distance: float = 0.05
+    """The staging leg's pure pursuit steers for at least this distance (no infinite curvature on arrival), m."""
     direction_margin: float = 0.3
     """The staging leg drives in reverse when the staging pose is behind by more than π/2 + this, rad."""
     staging_timeout: float = 40.0
     max_reapproaches: int = 20
     settle_position: float = 0.005
     settle_heading: float = 0.003
+    """The settle band when the goal gives no tolerance (m, rad) ..."""
+    settle_share: float = 0.5
+    """... else this share of the goal's tolerance."""
     dwell: float = 1.0
     release: float = 3.0
+    hold_deadband_factor: float = 2.0
+    """Settled, the hold speed is exactly zero below this × ``drive_deadband`` (the estimate's wander at rest
+    never starts the drive)."""
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -177,10 +208,17 @@ class RobustOptions:
 class ControlParams:
     """Everything the control law needs: the controller kind, gains and options."""
 
-    controller: Literal["hybrid", "global", "robust"] = "hybrid"
+    controller: ControllerKind = ControllerKind.HYBRID
     gains: Gains = field(default_factory=Gains)
     options: Options = field(default_factory=Options)
     robust: RobustOptions = field(default_factory=RobustOptions)
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "controller", ControllerKind(self.controller))
+        except ValueError:
+            known = ", ".join(kind.value for kind in ControllerKind)
+            raise ValueError(f"unknown controller {self.controller!r}; known: {known}") from None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

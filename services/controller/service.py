@@ -37,14 +37,16 @@ from schemas.keys import CMD, ESTOP, FEEDBACK, GOAL, GOAL_CANCEL, GOAL_STATUS, P
 from services.common.limits import DriveLimits
 from services.common.requests import request_age_refusal
 from services.common.runtime import ServiceRuntime
-from services.controller.goals import ControllerConfig, GoalTracker, Output
+from services.controller.config import ControllerConfig
+from services.controller.goals import GoalTracker, Output
+from services.controller.modes import Mode
 from services.controller.plausibility import PlausibilityLimits, PoseCheck
 from services.controller.plc_watch import PlcWatch
 
 log = logging.getLogger(__name__)
 WATCH_PERIOD = 0.05
 PARAMS_PERIOD = 10.0
-MODES = ("global", "local", "settled", "staging", "stopped")
+MODES = frozenset(mode.label for mode in Mode)
 
 
 def command_limits(config: ControllerConfig) -> DriveLimits:
@@ -71,7 +73,7 @@ def controller_params(config: ControllerConfig, now: int) -> ControllerParams:
     settings |= {f"robust.{k}": v for k, v in asdict(config.robust).items()}
     for name in ("pose_timeout", "abort_after", "success_dwell", "goal_timeout", "control_period"):
         settings[name] = getattr(config, name)
-    return ControllerParams(stamp=now, vehicle=config.vehicle, controller=config.controller, settings=settings)
+    return ControllerParams(stamp=now, vehicle=config.vehicle, controller=config.controller.value, settings=settings)
 
 
 class ControllerService:

@@ -14,7 +14,8 @@ import time
 from collections.abc import Callable
 
 from schemas import Goal, Pose2D, now_ns
-from services.controller.goals import ControllerConfig, GoalTracker
+from services.controller.config import ControllerConfig
+from services.controller.goals import GoalTracker
 
 
 def controller_step() -> Callable[[], object]:

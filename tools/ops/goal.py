@@ -21,7 +21,7 @@ import time
 import uuid
 from typing import Any
 
-from schemas import ControllerState, DispatchReply, Goal, GoalStatus, MessageRejected, decode, now_ns
+from schemas import ControllerKind, ControllerState, DispatchReply, Goal, GoalStatus, MessageRejected, decode, now_ns
 from schemas.keys import DISPATCH_GOAL, GOAL_STATUS, STATE
 from tools.args import parse_pose, parse_tolerance
 from tools.ops.client import Bus, OperatorError, add_arguments, fail
@@ -52,7 +52,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="position and heading tolerance (default 0.05,0.02)",
     )
     parser.add_argument("--queue", choices=("replace", "enqueue"), default="replace")
-    parser.add_argument("--controller", choices=("hybrid", "global", "robust"), help="controller for this goal")
+    parser.add_argument(
+        "--controller", choices=[kind.value for kind in ControllerKind], help="controller for this goal"
+    )
     parser.add_argument("--id", dest="goal_id", help="goal id (default: generated)")
     parser.add_argument("--goal-timeout", type=float, help="abort the goal after S seconds")
     parser.add_argument("--wait", action="store_true", help="follow the goal to its end, with a progress line")

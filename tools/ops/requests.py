@@ -21,7 +21,7 @@ from pydantic import ValidationError
 
 from schemas import DispatchReply, DispatchRequest, FleetStatus, Mission, now_ns
 from schemas.keys import DISPATCH_MISSION, DISPATCH_REQUEST, DISPATCH_STATUS
-from services.controller.law import wrap_angle
+from services.common.numeric import wrap_angle
 from tools.ops.client import Bus, OperatorError, add_arguments, fail
 from tools.ops.goal import target
 

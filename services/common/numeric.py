@@ -1,4 +1,6 @@
-"""The two backends of the one control law (and of the motor model): ``math`` on Python floats (one truck: the
+"""The numeric backend and the angle helper shared by the controllers, the simulator and the tools.
+
+The two backends of the one control law (and of the motor model): ``math`` on Python floats (one truck: the
 controller service, a PLC emulator) and numpy element-wise on arrays (a batch of trucks, the simulator and Monte
 Carlo).
 
@@ -39,6 +41,8 @@ class Ops(Protocol):
     def sqrt(self, value: Any) -> Real: ...
     def sign(self, value: Any) -> Real: ...
     def minimum(self, a: Any, b: Any) -> Real: ...
+    def maximum(self, a: Any, b: Any) -> Real: ...
+    def atan(self, value: Any) -> Real: ...
 
 
 class ScalarOps:
@@ -67,7 +71,15 @@ class ScalarOps:
         return not value
 
     sqrt = staticmethod(math.sqrt)
-    minimum = staticmethod(min)
+    atan = staticmethod(math.atan)
+
+    @staticmethod
+    def minimum(a: Any, b: Any) -> Any:
+        return b if b < a else a  # what np.minimum returns for numbers (min() would keep a on ties as well)
+
+    @staticmethod
+    def maximum(a: Any, b: Any) -> Any:
+        return b if b > a else a
 
     @staticmethod
     def sign(value: Any) -> Any:
@@ -97,6 +109,8 @@ class ArrayOps:
     sqrt = staticmethod(np.sqrt)
     sign = staticmethod(np.sign)
     minimum = staticmethod(np.minimum)
+    maximum = staticmethod(np.maximum)
+    atan = staticmethod(np.arctan)
 
 
 SCALAR: Ops = ScalarOps()
@@ -112,3 +126,18 @@ def backend(*values: Any) -> Ops:
         if type(value) is not float and not isinstance(value, _NUMBERS):  # a float is the common case: one test
             return ARRAY
     return SCALAR
+
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(angle: Real) -> Real:
+    """Wrap to (−π, π] (the same arithmetic on floats and arrays: Python's % and numpy's are both floor-mod)."""
+    if type(angle) is float or isinstance(angle, _NUMBERS):
+        wrapped = _PI - (_PI - float(angle)) % _TWO_PI
+        # % may round up to 2π for inputs just above −π; fold that case back to π.
+        return wrapped + _TWO_PI if wrapped <= -_PI else wrapped
+    array = _PI - (_PI - np.asarray(angle, dtype=float)) % _TWO_PI
+    result: Real = np.where(array <= -_PI, array + _TWO_PI, array)
+    return result

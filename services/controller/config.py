@@ -1,0 +1,112 @@
+"""A controller's configuration (the gains, options, limits and policies it runs with) and the goal validation
+that follows from it."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from schemas import Goal
+from services.common.limits import PAPER_TRUCK, DriveLimits
+from services.controller.modes import ControllerKind
+from services.controller.params import GAIN_SETS, Gains, Options, RobustOptions, gain_set
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    vehicle: str
+    controller: ControllerKind = ControllerKind.HYBRID
+    gains: Gains = field(default_factory=lambda: gain_set("paper-experiment"))
+    options: Options = field(default_factory=Options)
+    robust: RobustOptions = field(default_factory=RobustOptions)
+    workspace: tuple[float, float, float, float] = (-100.0, 100.0, -100.0, 100.0)
+    """x_min, x_max, y_min, y_max of reachable goals, m (poses are plausible within it plus a margin)."""
+    limits: DriveLimits = PAPER_TRUCK
+    """The truck's limits: every command is clamped to them (as the plc clamps again)."""
+    min_tolerance_position: float = 0.01
+    """The NAV200 sees 8 mm: a goal asking for less cannot be confirmed."""
+    min_tolerance_heading: float = 0.003
+    pose_timeout: float = 0.25
+    """s without a valid pose after which the command is zero."""
+    abort_after: float = 2.0
+    """A goal is aborted when no valid pose has arrived for this long, or the plc has been silent or faulted."""
+    success_dwell: float = 1.0
+    goal_timeout: float = 300.0
+    control_period: float = 0.1
+    controllers: tuple[ControllerKind, ...] = tuple(ControllerKind)
+    """Controllers a goal may ask for."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controller", _kind(self.controller))
+        object.__setattr__(self, "controllers", tuple(_kind(name) for name in self.controllers))
+
+    @classmethod
+    def from_file(cls, path: Path, vehicle: str) -> ControllerConfig:
+        """A JSON config: ``{"controller", "gains": NAME | {...}, "options": {...}, "workspace": [...], ...}``."""
+        data: dict[str, Any] = json.loads(path.read_text())
+        return cls.from_dict(data, vehicle)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], vehicle: str) -> ControllerConfig:
+        data = dict(data)
+        known = set(cls.__dataclass_fields__) - {"vehicle"}
+        if unknown := set(data) - known:
+            raise ValueError(f"unknown controller settings: {sorted(unknown)}")
+        gains = data.pop("gains", "paper-experiment")
+        if isinstance(gains, str):
+            gains = gain_set(gains)
+        elif isinstance(gains, dict):
+            base = gain_set(gains.pop("set", "paper-experiment"))
+            gains = replace(base, **gains)
+        else:
+            raise ValueError(f"gains must be a set name ({', '.join(GAIN_SETS)}) or an object")
+        if "limits" in data:
+            data["limits"] = DriveLimits(**data["limits"])
+        options = Options(**data.pop("options", {}))
+        robust = RobustOptions(**data.pop("robust", {}))
+        if "workspace" in data:
+            data["workspace"] = tuple(float(v) for v in data["workspace"])
+            if len(data["workspace"]) != 4:
+                raise ValueError("workspace must be [x_min, x_max, y_min, y_max]")
+        if "controllers" in data:
+            data["controllers"] = tuple(data["controllers"])
+        config = cls(vehicle=vehicle, gains=gains, options=options, robust=robust, **data)
+        if config.controller not in config.controllers:
+            allowed = ", ".join(kind.value for kind in config.controllers)
+            raise ValueError(f"controller {config.controller.value!r} is not among the allowed ({allowed})")
+        return config
+
+
+def validate_goal(goal: Goal, config: ControllerConfig, busy_ids: set[str]) -> str | None:
+    """The reason a goal is refused, or ``None``."""
+    if goal.vehicle not in (config.vehicle, "any"):
+        return f"unknown vehicle {goal.vehicle!r}: this controller drives {config.vehicle!r}"
+    x_min, x_max, y_min, y_max = config.workspace
+    if not (x_min <= goal.x <= x_max and y_min <= goal.y <= y_max):
+        return f"goal ({goal.x:g}, {goal.y:g}) is outside the workspace x {x_min:g}…{x_max:g}, y {y_min:g}…{y_max:g}"
+    if goal.tolerance_position < config.min_tolerance_position:
+        return (
+            f"position tolerance {goal.tolerance_position:g} m is tighter than the sensor can see "
+            f"(at least {config.min_tolerance_position:g} m)"
+        )
+    if goal.tolerance_heading < config.min_tolerance_heading:
+        return (
+            f"heading tolerance {goal.tolerance_heading:g} rad is tighter than the sensor can see "
+            f"(at least {config.min_tolerance_heading:g} rad)"
+        )
+    if goal.controller is not None and goal.controller not in config.controllers:
+        allowed = ", ".join(kind.value for kind in config.controllers)
+        return f"controller {goal.controller.value!r} is not available (allowed: {allowed})"
+    if goal.goal_id in busy_ids:
+        return f"goal id {goal.goal_id!r} is already in use"
+    return None
+
+
+def _kind(name: ControllerKind | str) -> ControllerKind:
+    try:
+        return ControllerKind(name)
+    except ValueError:
+        known = ", ".join(kind.value for kind in ControllerKind)
+        raise ValueError(f"unknown controller {name!r}; known: {known}") from None
