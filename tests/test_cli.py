@@ -193,3 +193,16 @@ def test_paper_writes_figures_metrics_and_claims(capsys: pytest.CaptureFixture[s
 def test_console_script_entry_point_runs() -> None:
     result = subprocess.run([sys.executable, "-m", "tools.cli", "--help"], capture_output=True, text=True, check=False)
     assert result.returncode == 0 and "montecarlo" in result.stdout
+
+
+def test_the_goal_wait_line_says_when_the_truck_is_not_moving() -> None:
+    from schemas import ControllerState
+    from tools.ops.goal import live_line
+
+    state = ControllerState(
+        stamp=1, vehicle="forklift-2", rho=1.0, phi=0.0, alpha=1.5708, theta_e=0.0, V_g=0.5, V_l=0.5, v=0.0,
+        delta=0.0, mode="global", goal_id="g1",
+    )  # fmt: skip
+    moving = live_line("forklift-2", "g1", state, 0.5)
+    assert moving == "forklift-2 g1: distance 1.000 m, heading error +0.00°, mode global"
+    assert live_line("forklift-2", "g1", state, 12.3) == moving + ", not moving for 12 s"

@@ -178,7 +178,7 @@ def test_fleet_goals_rejections_cancel_estop_any_status_and_the_recording(
     with files[-1].open("rb") as stream:
         metadata = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
     params = metadata["forkfleet.controller.forklift-1"]
-    assert params["controller"] == "hybrid" and float(params["gains.k_v"]) == 0.5
+    assert params["controller"] == "robust" and float(params["gains.k_v"]) == 0.5  # the default controller
     assert {"forkfleet.versions", "forkfleet.recorder", "forkfleet.fleet"} <= set(metadata)
 
     rrd = tmp_path / "run.rrd"

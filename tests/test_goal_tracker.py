@@ -75,3 +75,45 @@ def test_the_hybrid_with_the_settle_option_names_its_settling() -> None:
     tracker.submit(Goal(stamp=NS, goal_id="g1", vehicle="f1", x=0.0, y=0.0, theta=0.0, tolerance_heading=0.1), NS)
     reasons = drive(tracker, (-2.0, 0.0, 0.0), 30.0)
     assert any("local → settled: inside the settle tolerance" in r for r in reasons), reasons
+
+
+# -- the default controller and the progress check -----------------------------------------------------------
+def test_the_default_controller_arrives_from_one_metre_abeam() -> None:
+    tracker = GoalTracker(ControllerConfig(vehicle="f2"))  # forklift-2 of `forkfleet up`, the goal 1 m abeam
+    assert tracker.config.controller == "robust"
+    tracker.submit(Goal(stamp=NS, goal_id="g1", vehicle="f2", x=0.0, y=5.0, theta=0.0), NS)
+    reasons = drive(tracker, (0.0, 6.0, 0.0), 60.0)
+    assert "status succeeded" in reasons and not any("stalled" in r for r in reasons), reasons
+
+
+def test_a_goal_that_makes_no_progress_is_aborted_as_stalled() -> None:
+    # The paper's hybrid law with the goal abeam: α = ±π/2, so v = k_v ρ cos α = 0 and the truck sits.
+    tracker = GoalTracker(ControllerConfig(vehicle="f2", controller="hybrid"))
+    tracker.submit(Goal(stamp=NS, goal_id="g1", vehicle="f2", x=0.0, y=5.0, theta=0.0), NS)
+    reasons = drive(tracker, (0.0, 6.0, 0.0), 40.0)
+    stalled = [r for r in reasons if r.startswith("stalled")]
+    assert "status aborted" in reasons and stalled, reasons
+    assert stalled[0].startswith("stalled: no progress for 30 s (distance 0.99")
+    assert tracker.active is None
+
+
+def test_progress_and_a_new_manoeuvre_restart_the_stall_clock_and_zero_disables_it() -> None:
+    from services.controller.progress import ProgressCheck, ProgressPolicy
+
+    check = ProgressCheck(ProgressPolicy(stall_time=10.0), since=0)
+    assert check.update(1.0, 0.5, "global", 0) is None
+    assert check.update(0.99, 0.5, "global", 9 * NS) is None  # 1 cm: less than the 2 cm that count
+    assert check.update(0.99, 0.5, "global", 11 * NS) is not None  # 11 s since the last progress
+    assert check.update(0.97, 0.5, "global", 12 * NS) is None  # 3 cm closer: progress
+    assert check.update(0.97, 0.5, "staging", 21 * NS) is None  # another manoeuvre
+    assert check.update(0.97, 0.5, "staging", 30 * NS) is None and check.update(0.97, 0.5, "staging", 32 * NS)
+    never = ProgressCheck(ProgressPolicy(stall_time=0.0), since=0)
+    assert never.update(1.0, 0.5, "global", 0) is None and never.update(1.0, 0.5, "global", 3600 * NS) is None
+    config = ControllerConfig.from_dict({"progress": {"stall_time": 12.0}}, "f1")
+    assert config.progress.stall_time == 12.0
+    try:
+        ProgressPolicy(distance=-1.0)
+    except ValueError as error:
+        assert "progress distance" in str(error)
+    else:
+        raise AssertionError("a negative distance was accepted")

@@ -45,7 +45,7 @@ def test_one_process_per_service_serves_several_trucks(
         # Each truck gets its own goal and poses at its own distance: its own PLC sees its own speed. (The
         # drives are enabled by the first commands: no command, no enable edge.)
         for name in TRUCKS:
-            goal = Goal(stamp=now_ns(), goal_id=f"g-{name}", vehicle=name, x=0.0, y=0.0, theta=0.0)
+            goal = Goal(stamp=now_ns(), goal_id=f"g-{name}", vehicle=name, x=0.0, y=0.0, theta=0.0, controller="hybrid")
             replies = [r.ok for r in zsession.get(f"fleet/{name}/goal", payload=goal.to_json(), timeout=5) if r.ok]
             assert replies and b'"accepted":true' in replies[0].payload.to_bytes()
         distance = {"truck-a": 0.4, "truck-b": 0.8, "truck-c": 1.2}

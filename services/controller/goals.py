@@ -18,6 +18,7 @@ from services.controller.config import ControllerConfig, validate_goal
 from services.controller.controllers import controller
 from services.controller.modes import Mode, Reason
 from services.controller.params import ControlParams
+from services.controller.progress import ProgressCheck
 
 MAX_QUEUED = 100
 """Goals a controller queues at most (a bus-facing state: bounded)."""
@@ -35,6 +36,7 @@ class ActiveGoal:
     succeeded: bool = False
     reason_code: Reason = Reason.NONE
     """The controller's last reported phase-change reason."""
+    progress: ProgressCheck | None = None
 
 
 @dataclass(frozen=True)
@@ -179,6 +181,10 @@ class GoalTracker:
         inside = out.rho <= goal.tolerance_position and abs(out.theta_e) <= goal.tolerance_heading
         if not inside:
             active.inside_since = None
+            stalled = self._progress(active, now).update(out.rho, abs(out.theta_e), (mode, active.reason_code), now)
+            if stalled is not None:
+                statuses = [self._end("aborted", stalled, now, pose)]
+                return self._hold("stopped", stalled), statuses + self._start_next(now)
             return out, []
         if active.inside_since is None:
             active.inside_since = now
@@ -202,6 +208,11 @@ class GoalTracker:
         return self._hold("stopped", reason)
 
     # -- internals ---------------------------------------------------------------------------------------------
+    def _progress(self, active: ActiveGoal, now: int) -> ProgressCheck:
+        if active.progress is None:
+            active.progress = ProgressCheck(self.config.progress, since=now)
+        return active.progress
+
     def _hold(self, mode: str, reason: str) -> Output:
         self.last_mode = mode
         gid = self.active.goal.goal_id if self.active is not None else None

@@ -244,7 +244,8 @@ class Trucks:
         bench.wait_tokens({f"fleet/{n}/alive/{s}" for n in self.names for s in ("controller", "plc")})
         self.publishers = {n: bench.session.declare_publisher(f"fleet/{n}/pose") for n in self.names}
         for name in self.names:
-            goal = Goal(stamp=now_ns(), goal_id="bench", vehicle=name, x=0.0, y=0.0, theta=0.0)
+            # The paper's hybrid: its speed is k_v ρ, which is how a setpoint is tied to its pose (``pose_for``).
+            goal = Goal(stamp=now_ns(), goal_id="bench", vehicle=name, x=0.0, y=0.0, theta=0.0, controller="hybrid")
             list(bench.session.get(f"fleet/{name}/goal", payload=goal.to_json(), timeout=5.0))
         deadline = time.monotonic() + 20
         while not self.emulators.all_enabled():  # the first commands make the enable edges

@@ -136,6 +136,21 @@ def run(args: argparse.Namespace) -> int:
         return fail("goal", error)
 
 
+NOT_MOVING_AFTER = 2.0
+"""The live line says a truck is not moving once its commanded speed has been zero this long, s."""
+
+
+def live_line(vehicle: str, goal_id: str, state: ControllerState, still_for: float) -> str:
+    """The ``--wait`` progress line; it says so when the truck has not been commanded to move for a while."""
+    line = (
+        f"{vehicle} {goal_id}: distance {state.rho:.3f} m, heading error {math.degrees(state.theta_e):+.2f}°, "
+        f"mode {state.mode}"
+    )
+    if still_for >= NOT_MOVING_AFTER:
+        line += f", not moving for {still_for:.0f} s"
+    return line
+
+
 def _follow(bus: Bus, follower: Follower, vehicle: str) -> list[Any]:
     return [
         bus.session.declare_subscriber(GOAL_STATUS.key(vehicle, root=bus.root), follower.on_status),
@@ -146,13 +161,14 @@ def _follow(bus: Bus, follower: Follower, vehicle: str) -> list[Any]:
 def _wait(args: argparse.Namespace, follower: Follower, goal: Goal, vehicle: str) -> int:
     end = time.monotonic() + args.wait_timeout
     interactive = sys.stdout.isatty() and not args.json
+    moved_at = time.monotonic()
     while not follower.done.wait(0.5):
         state = follower.state
+        now = time.monotonic()
+        if state is None or state.v != 0.0:
+            moved_at = now
         if state is not None and not args.json:
-            line = (
-                f"{vehicle} {goal.goal_id}: distance {state.rho:.3f} m, heading error "
-                f"{math.degrees(state.theta_e):+.2f}°, mode {state.mode}"
-            )
+            line = live_line(vehicle, goal.goal_id, state, now - moved_at)
             print(("\r" + line + "   ") if interactive else line, end="" if interactive else "\n", flush=True)
         if time.monotonic() > end:
             if interactive:
