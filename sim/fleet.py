@@ -18,9 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from schemas.vehicle import PAPER_TRUCK, VehicleProfile
 from services.common.numeric import wrap_angle
+from services.common.profile import BUILT_IN, load_profile
 from services.common.timer import LoopTimer
+from services.plc.registers import map_for
 from sim.disturbances import InputDisturbance
+from sim.motors import MotorLimits
 from sim.nav200.config import EmulatorConfig
 from sim.nav200.emulator import Nav200Emulator
 from sim.nav200.session import Nav200Session
@@ -48,6 +52,8 @@ class VehicleSpec:
     nav200: EmulatorConfig = field(default_factory=EmulatorConfig)
     disturbance: InputDisturbance = field(default_factory=InputDisturbance)
     watchdog: float = 0.25
+    profile: VehicleProfile = PAPER_TRUCK
+    """The truck model: wheelbase, motors, where the NAV200 sits, the PLC's register map."""
     line_rate: int | None = 19200
     latching: bool = True
     """False: the PLC clears its faults by itself and needs no enable edge (``sim.plc.model``)."""
@@ -58,7 +64,6 @@ class FleetScenario:
     vehicles: list[VehicleSpec]
     host: str = "127.0.0.1"
     base_port: int = 4000
-    wheelbase: float = 1.2
     seed: int = 0
 
     @classmethod
@@ -71,7 +76,8 @@ class FleetScenario:
 
     @classmethod
     def from_file(cls, path: Path) -> FleetScenario:
-        """``{"vehicles": [{"vehicle", "start": [x, y, θ], "nav200": {...}, "disturbance": {...}}], ...}``."""
+        """``{"vehicles": [{"vehicle", "start": [x, y, θ], "profile", "nav200": {...}, "disturbance": {...}}], ...}``
+        (``profile``: a built-in name or a file, relative to the scenario's folder)."""
         data: dict[str, Any] = json.loads(path.read_text())
         specs = []
         for i, row in enumerate(data.pop("vehicles")):
@@ -85,6 +91,7 @@ class FleetScenario:
                     nav200=EmulatorConfig(**row.get("nav200", {"seed": i})),
                     disturbance=InputDisturbance(**row.get("disturbance", {})),
                     watchdog=float(row.get("watchdog", 0.25)),
+                    profile=_profile(row.get("profile"), path.parent),
                     line_rate=row.get("line_rate", 19200),
                     latching=bool(row.get("latching", True)),
                 )
@@ -100,15 +107,21 @@ class SimVehicle:
         plc_port: int,
         host: str,
         loop: EventLoopThread,
-        wheelbase: float,
         rng: np.random.Generator,
     ) -> None:
         self.spec = spec
         self.x, self.y, self.theta = spec.start
-        self.wheelbase = wheelbase
+        self.wheelbase = spec.profile.geometry.wheelbase
         self.rng = rng
         self.lock = threading.Lock()
-        self.plc = PlcModel(PlcConfig(watchdog_timeout=spec.watchdog, latching=spec.latching))
+        self.plc = PlcModel(
+            PlcConfig(
+                register_map=map_for(spec.profile),
+                watchdog_timeout=spec.watchdog,
+                motors=MotorLimits.for_profile(spec.profile, PLANT_STEP),
+                latching=spec.latching,
+            )
+        )
         self.sensor_offset = (0.0, 0.0, 0.0)
         """Added to what the NAV200 sees (a sensor that jumps: a fault to inject); the plant is not moved."""
         self.nav200 = Nav200Emulator(spec.nav200, pose_source=self.sensed_pose)
@@ -122,7 +135,8 @@ class SimVehicle:
             return self.x, self.y, self.theta
 
     def sensed_pose(self) -> tuple[float, float, float]:
-        x, y, theta = self.pose()
+        """What the NAV200 sees: the sensor's pose on the truck (its mount), plus any injected offset."""
+        x, y, theta = self.spec.profile.nav200.to_sensor(*self.pose())
         dx, dy, dtheta = self.sensor_offset
         return x + dx, y + dy, float(wrap_angle(theta + dtheta))
 
@@ -193,7 +207,6 @@ class SimFleet:
                 scenario.base_port + 2 * i + 1,
                 scenario.host,
                 self.loop,
-                scenario.wheelbase,
                 np.random.default_rng(rng.integers(2**32)),
             )
             for i, spec in enumerate(scenario.vehicles)
@@ -236,3 +249,10 @@ class SimFleet:
 
     def ports(self) -> dict[str, dict[str, str]]:
         return {v.spec.vehicle: v.ports for v in self.vehicles}
+
+
+def _profile(source: str | None, folder: Path) -> VehicleProfile:
+    if source is None or source in BUILT_IN:
+        return load_profile(source)
+    path = Path(source)
+    return load_profile(path if path.is_absolute() else folder / path)

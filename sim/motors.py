@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from schemas.vehicle import PAPER_TRUCK, VehicleProfile
 from services.common.numeric import Real, backend
 
 
@@ -27,15 +28,15 @@ from services.common.numeric import Real, backend
 class MotorLimits:
     cycle: float = 0.01
     """PLC cycle, s."""
-    drive_accel: float = 0.5
-    drive_decel: float = 1.0
-    drive_speed_max: float = 1.5
-    drive_deadband: float = 0.005
+    drive_accel: float = PAPER_TRUCK.drive.accel
+    drive_decel: float = PAPER_TRUCK.drive.braking
+    drive_speed_max: float = PAPER_TRUCK.drive.top_speed
+    drive_deadband: float = PAPER_TRUCK.drive.deadband
     drive_kp: float = 8.0
     drive_ki: float = 2.0
-    steer_rate: float = 1.2
-    steer_accel: float = 6.0
-    steer_max: float = 1.48
+    steer_rate: float = PAPER_TRUCK.steering.rate
+    steer_accel: float = PAPER_TRUCK.steering.accel
+    steer_max: float = PAPER_TRUCK.steering.delta_max
     steer_kp: float = 15.0
 
     def __post_init__(self) -> None:
@@ -44,6 +45,20 @@ class MotorLimits:
                 raise ValueError(f"motor limit {name} must be finite and >= 0, got {value!r}")
         if self.cycle <= 0:
             raise ValueError("cycle must be > 0")
+
+    @classmethod
+    def for_profile(cls, profile: VehicleProfile, cycle: float = 0.01) -> MotorLimits:
+        """The motors of the truck a profile describes (the PI gains are the emulator's own)."""
+        return cls(
+            cycle=cycle,
+            drive_accel=profile.drive.accel,
+            drive_decel=profile.drive.braking,
+            drive_speed_max=profile.drive.top_speed,
+            drive_deadband=profile.drive.deadband,
+            steer_rate=profile.steering.rate,
+            steer_accel=profile.steering.accel,
+            steer_max=profile.steering.delta_max,
+        )
 
     def stopping_distance(self, speed: float) -> float:
         """Distance to standstill from ``speed`` at the service deceleration, m."""

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from schemas.vehicle import PAPER_TRUCK
 from services.common.numeric import Real, wrap_angle
 
-WHEELBASE = 1.2
+WHEELBASE = PAPER_TRUCK.geometry.wheelbase
 """l of the paper's truck, m."""
 
 

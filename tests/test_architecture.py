@@ -94,3 +94,28 @@ def test_the_simulator_and_the_cli_do_without_the_controller_service() -> None:
     graph = import_graph()
     for module in ("sim.plant", "sim.motors", "sim.fleet", "tools.args"):
         assert not any(name.startswith("services.controller") for name in graph[module]), (module, graph[module])
+
+
+def test_the_key_table_in_the_docs_lists_every_key_with_its_message() -> None:
+    from schemas.keys import KEY_TABLE
+
+    text = (ROOT / "docs/keys.md").read_text()
+    for spec in KEY_TABLE:
+        vehicle = "_" if spec.scope == "fleet" else "<v>"
+        pattern = f"| `fleet/{vehicle}/{spec.suffix.replace('{service}', '<service>')}` |"
+        row = next((line for line in text.splitlines() if line.startswith(pattern)), None)
+        assert row is not None, f"docs/keys.md has no row for {spec.name}"
+        assert spec.model is None or f"`{spec.model.__name__}`" in row, row
+
+
+def test_the_docs_and_readme_link_only_inside_the_repository() -> None:
+    import re
+
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#]+)", path.read_text()):
+            if target.startswith(("http://", "https://")):
+                continue
+            assert (path.parent / target).resolve().is_relative_to(ROOT), (path, target)
+            assert (path.parent / target).exists(), (path, target)
+    for path in [p for package in ("schemas", "services", "sim", "tools") for p in (ROOT / package).rglob("*.py")]:
+        assert "shared/" not in path.read_text() and "DESIGN §" not in path.read_text(), path

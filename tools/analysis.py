@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from schemas import ActuatorFeedback, GoalStatus, MessageRejected, decode
 from schemas.keys import match_key
+from schemas.vehicle import PAPER_TRUCK
 from tools.replay.read import ReadReport, read_files
 
 SERIES_FIELDS: dict[str, tuple[str, ...]] = {
@@ -60,7 +61,8 @@ class Recording:
     goals: list[GoalRun]
     report: ReadReport
     faults: dict[str, list[tuple[float, str]]]
-    wheelbase: float = 1.2
+    wheelbase: float = PAPER_TRUCK.geometry.wheelbase
+    """The truck's l (the default profile's unless the reader is told the truck's profile)."""
 
     def vehicle(self, vehicle: str, name: str) -> Series | None:
         return self.series.get(vehicle, {}).get(name)

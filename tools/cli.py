@@ -33,6 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "nav200": ("tools.nav200_cmd", "NAV200 tools: decode telegrams, probe a sensor, run the emulator"),
     "router": ("tools.router", "a Zenoh router in a Python session"),
     "security": ("tools.security.main", "identities, certificates and the router's ACL for a fleet"),
+    "profile": ("tools.profile_cmd", "show or check a vehicle profile (geometry, limits, NAV200 mount, register map)"),
     "plc": ("tools.plc_cmd", "the PLC actuation service; 'plc emulate', 'plc probe'"),
     "check": ("tools.check", "exit 0 when liveliness tokens are up (health checks)"),
     "demo": ("tools.demo", "the whole stack on the simulator: two goals, recorded, converted for Rerun"),

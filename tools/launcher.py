@@ -32,6 +32,7 @@ from types import FrameType
 from typing import IO, Any
 
 from schemas.keys import ALIVE, check_vehicle
+from services.common.profile import BUILT_IN, load_profile
 from services.common.zenoh_config import client_config
 
 PR_SET_PDEATHSIG = 1
@@ -67,6 +68,8 @@ class FleetPlan:
     scenario: Path | None = None
     controller_config: Path | None = None
     root: str = "fleet"
+    profiles: dict[str, str] = field(default_factory=dict)
+    """vehicle → its profile (a built-in name or a file); a truck not named gets the paper's truck."""
     security: Path | None = None
     """A security folder: every process connects with mutual TLS as its own identity, the router enforces the
     fleet's ACL."""
@@ -78,13 +81,16 @@ class FleetPlan:
         sim = ["sim", "serve", "--names", ",".join(self.vehicles), "--base-port", str(self.base_port), *connect]
         if self.scenario:
             sim += ["--scenario", str(self.scenario)]
+        for vehicle, source in self.profiles.items():
+            sim += ["--profile", f"{vehicle}={source}"]
         specs = [
             ProcessSpec("router", ["router", *self._secure_router(), "--listen", self.router]),
             ProcessSpec("sim", sim, [ALIVE.key("_", "sim", self.root)]),
         ]
         for i, vehicle in enumerate(self.vehicles):
             nav, plc = self.base_port + 2 * i, self.base_port + 2 * i + 1
-            controller = ["controller", "--vehicle", vehicle, *connect]
+            profile = ["--profile", self.profiles[vehicle]] if vehicle in self.profiles else []
+            controller = ["controller", "--vehicle", vehicle, *profile, *connect]
             if self.controller_config:
                 controller += ["--config", str(self.controller_config)]
             specs += [
@@ -97,6 +103,7 @@ class FleetPlan:
                         "--port",
                         f"socket://127.0.0.1:{nav}",
                         "--speed-input",
+                        *profile,
                         *connect,
                     ],
                     [ALIVE.key(vehicle, "localisation", self.root)],
@@ -104,7 +111,7 @@ class FleetPlan:
                 ProcessSpec(f"controller-{vehicle}", controller, [ALIVE.key(vehicle, "controller", self.root)]),
                 ProcessSpec(
                     f"plc-{vehicle}",
-                    ["plc", "--vehicle", vehicle, "--port", f"socket://127.0.0.1:{plc}", *connect],
+                    ["plc", "--vehicle", vehicle, "--port", f"socket://127.0.0.1:{plc}", *profile, *connect],
                     [ALIVE.key(vehicle, "plc", self.root)],
                 ),
             ]
@@ -323,6 +330,7 @@ def load_plan(args: argparse.Namespace) -> FleetPlan:
         record=args.record or (Path(data["record"]) if "record" in data else None),
         scenario=Path(data["scenario"]) if "scenario" in data else None,
         root=data.get("root", "fleet"),
+        profiles=_profiles(data, names, args.config.parent if args.config else Path.cwd()),
     )
     if args.secure is not None:
         plan.security = args.secure
@@ -341,13 +349,33 @@ def load_plan(args: argparse.Namespace) -> FleetPlan:
     return plan
 
 
+def _profiles(data: dict[str, Any], names: list[str], folder: Path) -> dict[str, str]:
+    """The site config's ``profile`` (every truck) and ``profiles`` ({vehicle: profile}), checked now: a built-in
+    name, or a file relative to the config's folder."""
+    wanted = dict.fromkeys(names, data["profile"]) if "profile" in data else {}
+    per_truck = data.get("profiles", {})
+    if not isinstance(per_truck, dict) or set(per_truck) - set(names):
+        raise ValueError(f"profiles must map vehicles of this fleet ({', '.join(names)}) to profiles")
+    wanted |= per_truck
+    resolved = {}
+    for vehicle, given in wanted.items():
+        if not isinstance(given, str):
+            raise ValueError(f"{vehicle}: a profile is a name or a file path, not {given!r}")
+        source = given if given in BUILT_IN or Path(given).is_absolute() else str(folder / given)
+        load_profile(source)  # a bad profile stops the launch before anything starts
+        resolved[vehicle] = source
+    return resolved
+
+
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(
         prog="forkfleet up", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--vehicles", type=int, default=2, help="number of simulated trucks (default 2)")
     parser.add_argument("--record", type=Path, metavar="DIR", help="record every topic to MCAP files in DIR")
-    parser.add_argument("--config", type=Path, help="JSON: vehicles, router, base_port, controller, scenario")
+    parser.add_argument(
+        "--config", type=Path, help="JSON: vehicles, router, base_port, controller, scenario, profile(s)"
+    )
     parser.add_argument(
         "--router",
         default=DEFAULT_ROUTER,

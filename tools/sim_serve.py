@@ -14,10 +14,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from schemas import Pose2D, now_ns
 from schemas.keys import TRUTH, check_vehicle
+from services.common.profile import load_profile
 from services.common.runtime import ServiceRuntime, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from sim.fleet import FleetScenario, SimFleet
@@ -43,9 +45,29 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--scenario", type=Path, help="JSON fleet scenario: start poses, noise, disturbances")
     parser.add_argument("--host", default="127.0.0.1", help="address the emulators listen on")
     parser.add_argument("--base-port", type=int, default=4000, help="first TCP port (default 4000)")
+    parser.add_argument(
+        "--profile",
+        action="append",
+        default=[],
+        metavar="[VEHICLE=]NAME|FILE",
+        help="vehicle profile for every truck, or for one (repeat); default: the scenario's, else paper-truck",
+    )
     parser.add_argument("--log-level", default="INFO")
     add_zenoh_arguments(parser)
     return parser
+
+
+def apply_profiles(scenario: FleetScenario, options: list[str]) -> None:
+    """``--profile SOURCE`` gives every truck that profile; ``--profile VEHICLE=SOURCE`` one truck."""
+    names = {spec.vehicle for spec in scenario.vehicles}
+    for option in options:
+        vehicle, _, source = option.rpartition("=")
+        if vehicle and vehicle not in names:
+            raise ValueError(f"--profile {option}: no vehicle {vehicle!r} in the fleet ({', '.join(sorted(names))})")
+        profile = load_profile(source)
+        scenario.vehicles = [
+            replace(spec, profile=profile) if vehicle in ("", spec.vehicle) else spec for spec in scenario.vehicles
+        ]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
             scenario = FleetScenario.default(vehicle_names(args.vehicles, args.names), args.host, args.base_port)
         for spec in scenario.vehicles:
             check_vehicle(spec.vehicle)
+        apply_profiles(scenario, args.profile)
     except (OSError, ValueError, KeyError, TypeError) as error:
         print(f"forkfleet sim serve: {error}", file=sys.stderr)
         return 2

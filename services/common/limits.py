@@ -5,14 +5,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from schemas.vehicle import PAPER_TRUCK as PAPER_PROFILE
+
 
 @dataclass(frozen=True)
 class DriveLimits:
     """Physical limits of the rear drive-and-steer wheel, SI units."""
 
-    v_max: float = 1.0
+    v_max: float
     """Drive speed, m/s, either direction."""
-    delta_max: float = 1.48
+    delta_max: float
     """Steering angle, rad, either side (the steering stop)."""
 
     def __post_init__(self) -> None:
@@ -35,5 +37,5 @@ class DriveLimits:
         return v, delta, limited
 
 
-PAPER_TRUCK = DriveLimits()
-"""The truck of the paper's experiment: |v| ≤ 1 m/s, |δ| ≤ 1.48 rad."""
+PAPER_TRUCK = DriveLimits(v_max=PAPER_PROFILE.drive.v_max, delta_max=PAPER_PROFILE.steering.delta_max)
+"""The limits of the default profile, the paper's truck: |v| ≤ 1 m/s, |δ| ≤ 1.48 rad."""

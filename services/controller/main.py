@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from schemas import ControllerKind
+from services.common.profile import add_profile_argument, load_profile
 from services.common.runtime import ServiceRuntime, check_vehicles, run_services, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.controller.config import ControllerConfig
@@ -34,6 +35,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--controller", choices=[kind.value for kind in ControllerKind], help="override the configured controller"
     )
+    add_profile_argument(parser)
     parser.add_argument("--log-level", default="INFO")
     add_zenoh_arguments(parser)
     return parser
@@ -43,9 +45,13 @@ def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     try:
         vehicles = check_vehicles(args.vehicle)
+        profile = load_profile(args.profile)
         configs = {}
         for vehicle in vehicles:
-            config = ControllerConfig.from_file(args.config, vehicle) if args.config else ControllerConfig(vehicle)
+            if args.config:
+                config = ControllerConfig.from_file(args.config, vehicle, profile)
+            else:
+                config = ControllerConfig(vehicle, profile=profile)
             configs[vehicle] = replace(config, controller=args.controller) if args.controller else config
     except (OSError, ValueError, TypeError) as error:
         print(f"forkfleet controller: {error}", file=sys.stderr)

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 from schemas import ControllerKind
+from schemas.vehicle import PAPER_TRUCK
 
 SteeringForm = Literal["derived", "printed"]
 """``derived``: δ_g from eq. (13), k_α α / v. ``printed``: eq. (18) as printed, k_α α / (k_v v)."""
@@ -16,7 +17,7 @@ SteeringForm = Literal["derived", "printed"]
 class Gains:
     """Gains, thresholds and limits of the hybrid law (28). SI units."""
 
-    l: float = 1.2
+    l: float = PAPER_TRUCK.geometry.wheelbase
     """Distance from the rear drive wheel to the front axle, m."""
     k_v: float = 0.5
     k_alpha: float = 5.0

@@ -52,17 +52,17 @@ MODES = frozenset(mode.label for mode in Mode)
 def command_limits(config: ControllerConfig) -> DriveLimits:
     """The truck's limits, tightened to the law's own where the gains ask for less."""
     gains = config.gains
-    return DriveLimits(min(gains.v_max, config.limits.v_max), min(gains.delta_max, config.limits.delta_max))
+    return DriveLimits(min(gains.v_max, config.drive_limits.v_max), min(gains.delta_max, config.drive_limits.delta_max))
 
 
 def plausibility_limits(config: ControllerConfig) -> PlausibilityLimits:
     import math
 
-    lim = config.limits
+    lim = config.drive_limits
     return PlausibilityLimits(
         speed=lim.v_max,
         yaw_rate=lim.v_max * math.sin(lim.delta_max) / config.gains.l,
-        workspace=config.workspace,
+        workspace=config.bounds,
     )
 
 

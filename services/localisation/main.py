@@ -12,6 +12,7 @@ import argparse
 import sys
 
 from schemas.keys import check_vehicle
+from services.common.profile import add_profile_argument, load_profile
 from services.common.runtime import run_service, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.localisation.nav200.codec import OmegaScale
@@ -70,6 +71,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     add_serial_arguments(parser)
     parser.add_argument("--rate", type=float, default=10.0, help="polls per second (default 10)")
     parser.add_argument("--speed-input", action="store_true", help="feed the measured speed to the sensor (PV)")
+    add_profile_argument(parser)
     parser.add_argument("--log-level", default="INFO")
     add_zenoh_arguments(parser)
     return parser
@@ -80,7 +82,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         vehicle = check_vehicle(args.vehicle)
         serial, driver = driver_settings(args)
-        config = LocalisationConfig(vehicle, serial, driver, rate=args.rate, speed_input=args.speed_input)
+        config = LocalisationConfig(
+            vehicle, serial, driver, rate=args.rate, speed_input=args.speed_input, profile=load_profile(args.profile)
+        )
     except ValueError as error:
         print(f"forkfleet localisation: {error}", file=sys.stderr)
         return 2

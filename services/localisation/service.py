@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 from schemas import ActuatorFeedback, Message, Pose2D, now_ns
 from schemas.keys import FEEDBACK, POSE
+from schemas.vehicle import PAPER_TRUCK, VehicleProfile
 from services.common.runtime import ServiceRuntime
 from services.common.timer import LoopTimer
 from services.localisation.nav200.codec import Nav200Error
@@ -39,7 +40,8 @@ class LocalisationConfig:
     driver: DriverConfig = field(default_factory=DriverConfig)
     rate: float = 10.0
     speed_input: bool = False
-    wheelbase: float = 1.2
+    profile: VehicleProfile = PAPER_TRUCK
+    """The truck: its wheelbase for the speed input, and where the NAV200 sits on it."""
     backoff_initial: float = 0.1
     backoff_max: float = 0.5
 
@@ -63,13 +65,19 @@ class SpeedInput:
         with self._lock:
             self.v, self.delta, self.received = message.v, message.delta, self.clock()
 
-    def map_frame(self, theta: float, wheelbase: float) -> tuple[float, float, float] | None:
-        """(vx, vy, ω) in the map frame from kinematics (1)–(3), or ``None`` when the feedback is stale."""
+    def map_frame(self, theta: float, profile: VehicleProfile) -> tuple[float, float, float] | None:
+        """The sensor's (vx, vy, ω) in the map frame from kinematics (1)–(3) at the reference point (heading
+        ``theta``) and the NAV200's mount on the truck, or ``None`` when the feedback is stale."""
         with self._lock:
             if self.clock() - self.received > FEEDBACK_MAX_AGE:
                 return None
-            forward = self.v * math.cos(self.delta)
-            return forward * math.cos(theta), forward * math.sin(theta), -self.v * math.sin(self.delta) / wheelbase
+            v, delta = self.v, self.delta
+        forward = v * math.cos(delta)
+        omega = -v * math.sin(delta) / profile.geometry.wheelbase
+        mount = profile.nav200
+        c, s = math.cos(theta), math.sin(theta)
+        offset_x, offset_y = c * mount.x - s * mount.y, s * mount.x + c * mount.y  # sensor − reference, map frame
+        return forward * c - omega * offset_y, forward * s + omega * offset_x, omega
 
 
 class LocalisationService:
@@ -107,7 +115,7 @@ class LocalisationService:
             return None
         speed = None
         if self.config.speed_input and self.last_theta is not None:
-            speed = self.speed.map_frame(self.last_theta, self.config.wheelbase)
+            speed = self.speed.map_frame(self.last_theta, self.config.profile)
         before = (self.driver.decoder.stats.bad_bcc, self.driver.decoder.stats.bad_header)
         try:
             result = self.driver.poll(speed, deadline)
@@ -122,9 +130,10 @@ class LocalisationService:
         if result.valid and result.position is not None:
             self._consecutive_timeouts = 0
             p = result.position
-            self.last_theta = p.theta
+            x, y, theta = self.config.profile.nav200.to_reference(p.x, p.y, p.theta)
+            self.last_theta = theta
             pose = Pose2D(
-                stamp=now_ns(), x=p.x, y=p.y, theta=p.theta, quality=p.quality, reflectors=p.reflectors, source="nav200"
+                stamp=now_ns(), x=x, y=y, theta=theta, quality=p.quality, reflectors=p.reflectors, source="nav200"
             )
             self.runtime.publish(POSE, pose)
             health.count("valid_poses")

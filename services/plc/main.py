@@ -15,10 +15,11 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from services.common.profile import add_profile_argument, drive_limits, load_profile
 from services.common.runtime import ServiceRuntime, check_vehicles, run_services, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.plc.link import PlcLinkConfig
-from services.plc.registers import DEFAULT_MAP, RegisterMapError, load_map
+from services.plc.registers import RegisterMapError, load_map, map_for
 from services.plc.service import ActuationService, PlcServiceConfig
 
 
@@ -34,7 +35,10 @@ def add_link_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--parity", choices=("N", "E", "O"), default="E", help="parity (default E)")
     parser.add_argument("--timeout", type=float, default=0.04, help="per-transaction timeout, s (default 0.04)")
     parser.add_argument("--retries", type=int, default=1, help="retries per transaction (default 1)")
-    parser.add_argument("--register-map", type=Path, help="JSON register map for a PLC with another layout")
+    parser.add_argument(
+        "--register-map", type=Path, help="JSON register map for a PLC with another layout (default: the profile's)"
+    )
+    add_profile_argument(parser)
 
 
 def link_config(args: argparse.Namespace, port: str | None = None) -> PlcLinkConfig:
@@ -42,7 +46,7 @@ def link_config(args: argparse.Namespace, port: str | None = None) -> PlcLinkCon
         raise ValueError("--timeout must be within 0.001–2 s")
     if not 0 <= args.retries <= 5:
         raise ValueError("--retries must be within 0–5")
-    register_map = load_map(args.register_map) if args.register_map else DEFAULT_MAP
+    register_map = load_map(args.register_map) if args.register_map else map_for(load_profile(args.profile))
     if port is None:
         ports = args.port if isinstance(args.port, list) else [args.port]
         if len(ports) != 1:
@@ -81,8 +85,11 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"give one --port per --vehicle ({len(vehicles)} vehicles, {len(args.port)} ports)")
         if args.timeout * (args.retries + 1) * 2 >= 1.0 / args.rate + 0.5:
             raise ValueError("--timeout × tries must stay well within the cycle")
+        limits = drive_limits(load_profile(args.profile))
         configs = [
-            PlcServiceConfig(v, link_config(args, port), rate=args.rate, command_timeout=args.command_timeout)
+            PlcServiceConfig(
+                v, link_config(args, port), rate=args.rate, command_timeout=args.command_timeout, limits=limits
+            )
             for v, port in zip(vehicles, args.port, strict=True)
         ]
     except (ValueError, RegisterMapError) as error:

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
-from services.common.limits import PAPER_TRUCK
+from schemas.vehicle import PAPER_TRUCK, VehicleProfile
 
 Table = Literal["holding", "input"]
 RegisterType = Literal["u16", "i16", "i32"]
@@ -238,8 +238,8 @@ DEFAULT_MAP = RegisterMap(
     registers=_registers(
         # name, table, address, type, scale, unit, limit
         ("control", "holding", 0, "u16"),
-        ("speed_setpoint", "holding", 1, "i16", 1000.0, "mm/s", PAPER_TRUCK.v_max),
-        ("steer_setpoint", "holding", 2, "i16", 1000.0, "mrad", PAPER_TRUCK.delta_max),
+        ("speed_setpoint", "holding", 1, "i16", 1000.0, "mm/s", PAPER_TRUCK.drive.v_max),
+        ("steer_setpoint", "holding", 2, "i16", 1000.0, "mrad", PAPER_TRUCK.steering.delta_max),
         ("heartbeat", "holding", 3, "u16"),
         ("status", "input", 0, "u16"),
         ("speed", "input", 1, "i16", 1000.0, "mm/s"),
@@ -266,15 +266,33 @@ was clamped). The setpoint limits are the paper truck's: the map never admits mo
 def load_map(path: Path) -> RegisterMap:
     """A register map from JSON: ``{"device_id", "word_order", "registers": [...], "bits": [...]}``."""
     try:
-        data = json.loads(path.read_text())
+        return map_from_dict(json.loads(path.read_text()))
+    except (OSError, ValueError) as error:
+        raise RegisterMapError(f"{path}: {error}") from error
+
+
+def map_from_dict(data: Any) -> RegisterMap:
+    """A register map from its JSON object (as ``RegisterMap.to_dict`` writes it); ``RegisterMapError`` else."""
+    try:
         return RegisterMap(
             registers=tuple(Register(**row) for row in data["registers"]),
             bits=tuple(Bit(**row) for row in data["bits"]),
             device_id=data.get("device_id", 1),
             word_order=data.get("word_order", "big"),
         )
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        raise RegisterMapError(f"{path}: {error}") from error
+    except RegisterMapError:
+        raise
+    except (ValueError, KeyError, TypeError, AttributeError) as error:
+        raise RegisterMapError(f"register map: {error!r}") from error
+
+
+def map_for(profile: VehicleProfile) -> RegisterMap:
+    """The truck's register map: the profile's own, or the default layout with the profile's setpoint limits."""
+    if profile.register_map is not None:
+        return map_from_dict(profile.register_map)
+    limits = {"speed_setpoint": profile.drive.v_max, "steer_setpoint": profile.steering.delta_max}
+    registers = tuple(replace(r, limit=limits.get(r.name, r.limit)) for r in DEFAULT_MAP.registers)
+    return replace(DEFAULT_MAP, registers=registers)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from schemas.vehicle import PAPER_TRUCK, VehicleProfile
+
 Colour = tuple[int, int, int]
 TRUCK_COLOURS: tuple[Colour, ...] = (
     (60, 130, 245),
@@ -47,19 +49,29 @@ def truck_colour(index: int) -> Colour:
     return TRUCK_COLOURS[index % len(TRUCK_COLOURS)]
 
 
+_PAPER = PAPER_TRUCK.geometry
+
+
 @dataclass(frozen=True)
 class Footprint:
     """A counterbalance forklift seen from above, in its own frame (m)."""
 
-    wheelbase: float = 1.2
-    rear_overhang: float = 0.45
+    wheelbase: float = _PAPER.wheelbase
+    rear_overhang: float = _PAPER.rear_overhang
     """Body beyond the rear wheel."""
-    front_overhang: float = 0.35
+    front_overhang: float = _PAPER.front_overhang
     """Body ahead of the front axle, to the fork carriage."""
-    width: float = 1.1
-    fork_length: float = 1.15
-    fork_spread: float = 0.6
-    wheel_size: tuple[float, float] = (0.4, 0.16)
+    width: float = _PAPER.width
+    fork_length: float = _PAPER.fork_length
+    fork_spread: float = _PAPER.fork_spread
+    wheel_size: tuple[float, float] = (_PAPER.wheel_length, _PAPER.wheel_width)
+
+    @classmethod
+    def of(cls, profile: VehicleProfile) -> Footprint:
+        """The footprint of the truck a profile describes."""
+        g = profile.geometry
+        return cls(g.wheelbase, g.rear_overhang, g.front_overhang, g.width, g.fork_length, g.fork_spread,
+                   (g.wheel_length, g.wheel_width))  # fmt: skip
 
     def body(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """(centre, half sizes) of the body box."""
