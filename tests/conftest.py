@@ -20,6 +20,16 @@ from services.common.zenoh_config import client_config, free_port, free_port_blo
 REPO = Path(__file__).resolve().parents[1]
 
 
+def wait_alive(session: Any, key: str, timeout: float = 10.0) -> None:
+    """Wait until ``session`` sees the liveliness token ``key``: a service declares it once its subscriptions are
+    up, and the router forwards the declarations in order, so a publisher's interest has arrived too."""
+
+    def seen() -> bool:
+        return any(r.ok for r in session.liveliness().get(key, timeout=1.0))
+
+    wait_for(seen, timeout, f"the token {key}")
+
+
 def wait_for(predicate: Callable[[], bool], timeout: float, what: str, interval: float = 0.02) -> None:
     """Poll ``predicate`` until true; fail the test with ``what`` after ``timeout`` seconds."""
     end = time.monotonic() + timeout
@@ -131,7 +141,7 @@ def stack_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "-m",
             "tools.cli",
             "up",
-            "--config",
+            "--site",
             str(config),
             "--record",
             str(out / "rec"),

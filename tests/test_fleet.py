@@ -70,7 +70,7 @@ def fleet(tmp_path: Path, spawn: Callable[..., Process]) -> tuple[str, Path, Pro
             }
         )
     )
-    up = spawn("up", "--config", str(config), "--record", str(tmp_path / "rec"), "--logs", str(tmp_path / "logs"))
+    up = spawn("up", "--site", str(config), "--record", str(tmp_path / "rec"), "--logs", str(tmp_path / "logs"))
     up.wait_output("fleet up in", timeout=60)
     return router, tmp_path, up
 

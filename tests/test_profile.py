@@ -137,10 +137,10 @@ def test_up_checks_every_trucks_profile_before_starting_anything(
 ) -> None:
     write(tmp_path, {"geometry": {"wheelbase": 0}}, "bad.json")
     site = write(tmp_path, {"vehicles": ["forklift-1"], "profiles": {"forklift-1": "bad.json"}}, "site.json")
-    assert cli.main(["up", "--config", str(site), "--logs", str(tmp_path / "logs")]) == 2
+    assert cli.main(["up", "--site", str(site), "--logs", str(tmp_path / "logs")]) == 2
     assert "bad.json: geometry.wheelbase" in capsys.readouterr().err
     site = write(tmp_path, {"vehicles": ["forklift-1"], "profiles": {"forklift-9": "paper-truck"}}, "site.json")
-    assert cli.main(["up", "--config", str(site), "--logs", str(tmp_path / "logs")]) == 2
+    assert cli.main(["up", "--site", str(site), "--logs", str(tmp_path / "logs")]) == 2
     assert "profiles must map vehicles of this fleet" in capsys.readouterr().err
 
 

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 
 from schemas import Pose2D
 from services.recorder.writer import INVALID_FLAG, RecordingWriter, stamp_of
-from tests.conftest import Process
+from tests.conftest import Process, wait_alive
 from tools import cli
 from tools.replay.fast import Groups, read_stream_grouped
 from tools.replay.read import ReadReport, read_files, read_stream
@@ -155,7 +155,7 @@ def test_every_message_published_is_in_the_file(
     router: str, zsession: Any, spawn: Callable[..., Process], tmp_path: Path
 ) -> None:
     recorder = start_recorder(spawn, router, tmp_path)
-    time.sleep(0.5)
+    wait_alive(zsession, "fleet/_/alive/recorder")
     keys = [f"fleet/forklift-{i}/pose" for i in range(1, 4)]
     publish(zsession, 300, 200.0, keys)
     zsession.put("fleet/forklift-1/cmd", b'{"v": NaN}')
@@ -181,7 +181,7 @@ def test_a_killed_recorder_loses_at_most_about_a_second(
     router: str, zsession: Any, spawn: Callable[..., Process], tmp_path: Path
 ) -> None:
     recorder = start_recorder(spawn, router, tmp_path)
-    time.sleep(0.5)
+    wait_alive(zsession, "fleet/_/alive/recorder")
     sent: list[float] = []
     import threading
 
@@ -205,7 +205,7 @@ def test_rotated_parts_replay_as_one(
     router: str, zsession: Any, spawn: Callable[..., Process], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     recorder = start_recorder(spawn, router, tmp_path, "--split-duration", "1")
-    time.sleep(0.3)
+    wait_alive(zsession, "fleet/_/alive/recorder")
     publish(zsession, 700, 200.0, ["fleet/forklift-1/pose"])
     time.sleep(0.3)
     assert recorder.stop(signal.SIGTERM) == 0

@@ -218,15 +218,15 @@ def test_what_each_identity_cannot_put(security: Path, secure_router: int) -> No
         "controller/forklift-1": Watch(secured(security, port, "controller/forklift-1"), "fleet/forklift-1/pose"),
         "controller/forklift-2": Watch(secured(security, port, "controller/forklift-2"), "fleet/forklift-2/cmd"),
     }
-    time.sleep(1.0)
     attempts = 20
     publishers = [(sessions[who].declare_publisher(key), who, key) for who, key in FORGERIES + LEGITIMATE]
-    time.sleep(0.5)
+    legitimate = [publisher for publisher, who, key in publishers if (who, key) in LEGITIMATE]
+    wait_for(lambda: all(p.matching_status.matching for p in legitimate), 10, "routes for the legitimate publishers")
     for publisher, who, key in publishers:  # half the services' way (a declared publisher), half a bare put
         for i in range(attempts):
             (publisher.put(b"{}") if i % 2 else sessions[who].put(key, b"{}"))
     wait_for(lambda: all(watchers["recorder"].saw(k) >= attempts for _, k in LEGITIMATE), 5, "legitimate traffic")
-    time.sleep(0.5)
+    time.sleep(0.5)  # a refused put is an absence, with nothing to wait on: give a stray one time to arrive
     accepted = [(who, key) for who, key in FORGERIES if any(w.saw(key) for w in watchers.values() if w.saw(key))]
     forged_keys = {k for _, k in FORGERIES} - {k for _, k in LEGITIMATE}
     leaked = {k: watchers["recorder"].saw(k) for k in forged_keys if watchers["recorder"].saw(k)}
@@ -247,16 +247,18 @@ def test_what_each_identity_cannot_serve_or_ask(security: Path, secure_router: i
     )
     dispatcher = secured(security, port, "dispatcher")
     alice = secured(security, port, "operator/alice")
-    time.sleep(0.8)
+    time.sleep(0.8)  # a refused declaration is an absence, with nothing to wait on: give it time to arrive
     replies = [r for r in dispatcher.get("fleet/forklift-1/goal", payload=b"{}", timeout=1.0) if r.ok]
     assert replies == [] and calls == [], "a localisation identity served the truck's goal queryable"
     real = secured(security, port, "controller/forklift-1")
     real_q = real.declare_queryable("fleet/forklift-1/goal", lambda q: q.reply(q.key_expr, b"{}"))
-    time.sleep(0.8)
-    assert [r for r in dispatcher.get("fleet/forklift-1/goal", payload=b"{}", timeout=2.0) if r.ok], "the real one"
+    querier = dispatcher.declare_querier("fleet/forklift-1/goal", timeout=2.0)
+    wait_for(lambda: querier.matching_status.matching, 10, "the real queryable's route")
+    assert [r for r in querier.get(payload=b"{}") if r.ok], "the real one"
     assert [r for r in alice.get("fleet/forklift-1/goal", payload=b"{}", timeout=1.0) if r.ok] == [], (
         "an operator goes through the dispatcher, never to a truck directly"
     )
+    querier.undeclare()
     for s in (real_q, queryable):
         s.undeclare()
     for session in (impostor, dispatcher, alice, real):
@@ -308,7 +310,7 @@ def test_up_secure_drives_a_goal(tmp_path: Path, spawn: Callable[..., Process]) 
     config = tmp_path / "site.json"
     config.write_text(json.dumps({"vehicles": ["forklift-1"], "router": router, "base_port": free_port_block(4)}))
     folder = tmp_path / "security"
-    up = spawn("up", "--config", str(config), "--secure", str(folder), "--record", str(tmp_path / "rec"),
+    up = spawn("up", "--site", str(config), "--secure", str(folder), "--record", str(tmp_path / "rec"),
                "--logs", str(tmp_path / "logs"))  # fmt: skip
     up.wait_output("fleet up in", timeout=90)
     assert "certificates and the router's ACL made" in up.output()

@@ -21,7 +21,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("tokens", nargs="+", help="liveliness key expressions")
     parser.add_argument("--count", type=int, default=1, help="tokens each expression must match (default 1)")
     parser.add_argument("--timeout", type=float, default=2.0)
-    add_zenoh_arguments(parser, ("--config", "--zenoh-config"))
+    add_zenoh_arguments(parser)
     return parser
 
 

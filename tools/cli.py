@@ -25,7 +25,7 @@ VIEWER_MODULES = ("rerun", "matplotlib", "pyarrow")
 without them."""
 # subcommand -> (module, one-line help); modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "sim": ("tools.simulate", "run one offline closed-loop simulation; 'sim serve': the online simulator"),
+    "sim": ("tools.simulate", "run one offline closed-loop simulation"),
     "montecarlo": ("tools.montecarlo", "run many simulations at once (numpy batch)"),
     "paper": ("tools.paper", "reproduce the paper's figures and claims"),
     "tune": ("tools.tune", "derive Ω_l thresholds from noise bounds"),
@@ -34,7 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("tools.router", "a Zenoh router in a Python session"),
     "security": ("tools.security.main", "identities, certificates and the router's ACL for a fleet"),
     "profile": ("tools.profile_cmd", "show or check a vehicle profile (geometry, limits, NAV200 mount, register map)"),
-    "plc": ("tools.plc_cmd", "the PLC actuation service; 'plc emulate', 'plc probe'"),
+    "plc": ("services.plc.main", "the PLC actuation service (drive command → Modbus RTU setpoints)"),
     "check": ("tools.check", "exit 0 when liveliness tokens are up (health checks)"),
     "demo": ("tools.demo", "the whole stack on the simulator: two goals, recorded, converted for Rerun"),
     "up": ("tools.launcher", "the whole stack on this machine (router, simulator, trucks, dispatcher)"),
@@ -53,6 +53,17 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+ACTIONS: dict[str, dict[str, tuple[str, str]]] = {
+    "sim": {"serve": ("tools.sim_serve", "the online simulator: each truck's NAV200 and PLC emulators on TCP ports")},
+    "plc": {
+        "emulate": ("tools.plc_emulate", "a PLC emulator (Modbus RTU) on a pty or a TCP port"),
+        "probe": ("tools.plc_probe", "read (and, lifted, bench-test) a PLC for commissioning"),
+    },
+}
+"""``forkfleet COMMAND ACTION``: a second word naming another tool of the same family. Every command and action
+is a module with ``build_parser(parser)`` and ``run(args)``."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="forkfleet", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -69,15 +80,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\ncommands:")
         for name, (_, text) in COMMANDS.items():
             print(f"  {name:12s} {text}")
+            for action, (_, action_text) in ACTIONS.get(name, {}).items():
+                print(f"  {name + ' ' + action:12s} {action_text}")
         return 0 if args else 2
     name, rest = args[0], args[1:]
     if name not in COMMANDS:
         print(f"forkfleet: unknown command {name!r}; commands: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
-    module = importlib.import_module(COMMANDS[name][0])
-    if getattr(module, "RAW_ARGV", False):
-        raw: int = module.main(rest)
-        return raw
+    target = COMMANDS[name][0]
+    if rest and rest[0] in ACTIONS.get(name, {}):
+        target, name, rest = ACTIONS[name][rest[0]][0], f"{name} {rest[0]}", rest[1:]
+    module = importlib.import_module(target)
     sub = module.build_parser(
         argparse.ArgumentParser(
             prog=f"forkfleet {name}",

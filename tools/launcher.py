@@ -4,7 +4,7 @@ Examples::
 
     forkfleet up                                  # router, simulator, 2 trucks, dispatcher
     forkfleet up --vehicles 3 --record recordings
-    forkfleet up --config site.json --logs /var/log/forkfleet
+    forkfleet up --site site.json --logs /var/log/forkfleet
     forkfleet up --secure                         # mutual TLS and the fleet's ACL (certificates in ./security)
 
 Starts a Zenoh router, the simulator, per truck the localisation, controller and plc services, the dispatcher
@@ -92,7 +92,7 @@ class FleetPlan:
             profile = ["--profile", self.profiles[vehicle]] if vehicle in self.profiles else []
             controller = ["controller", "--vehicle", vehicle, *profile, *connect]
             if self.controller_config:
-                controller += ["--config", str(self.controller_config)]
+                controller += ["--settings", str(self.controller_config)]
             specs += [
                 ProcessSpec(
                     f"localisation-{vehicle}",
@@ -316,7 +316,7 @@ class Supervisor:
 
 
 def load_plan(args: argparse.Namespace) -> FleetPlan:
-    data: dict[str, Any] = json.loads(args.config.read_text()) if args.config else {}
+    data: dict[str, Any] = json.loads(args.site.read_text()) if args.site else {}
     vehicles = data.get("vehicles", args.vehicles)
     names = [f"forklift-{i + 1}" for i in range(vehicles)] if isinstance(vehicles, int) else list(vehicles)
     if not names or len(set(names)) != len(names):
@@ -330,7 +330,7 @@ def load_plan(args: argparse.Namespace) -> FleetPlan:
         record=args.record or (Path(data["record"]) if "record" in data else None),
         scenario=Path(data["scenario"]) if "scenario" in data else None,
         root=data.get("root", "fleet"),
-        profiles=_profiles(data, names, args.config.parent if args.config else Path.cwd()),
+        profiles=_profiles(data, names, args.site.parent if args.site else Path.cwd()),
     )
     if args.secure is not None:
         plan.security = args.secure
@@ -374,7 +374,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--vehicles", type=int, default=2, help="number of simulated trucks (default 2)")
     parser.add_argument("--record", type=Path, metavar="DIR", help="record every topic to MCAP files in DIR")
     parser.add_argument(
-        "--config", type=Path, help="JSON: vehicles, router, base_port, controller, scenario, profile(s)"
+        "--site",
+        type=Path,
+        metavar="FILE",
+        help="site JSON: vehicles, router, base_port, controller, scenario, profile(s)",
     )
     parser.add_argument(
         "--router",

@@ -31,9 +31,6 @@ from sim.disturbances import (
 from sim.scenarios import SCENARIOS, scenario
 from tools.args import non_negative_float, parse_pose, parse_tolerance, positive_float
 
-RAW_ARGV = True
-"""``forkfleet sim serve ...`` runs the online simulator; anything else is an offline run."""
-
 NOISE_PRESETS: dict[str, tuple[MeasurementNoise, InputDisturbance]] = {
     "none": (MeasurementNoise(), InputDisturbance()),
     "random": (PAPER_RANDOM_NOISE, PAPER_RANDOM_DISTURBANCE),
@@ -155,9 +152,4 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    if args and args[0] == "serve":
-        from tools.sim_serve import main as serve_main
-
-        return serve_main(args[1:])
-    return run(build_parser().parse_args(args))
+    return run(build_parser().parse_args(argv))

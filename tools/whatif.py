@@ -261,7 +261,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--mode", choices=[kind.value for kind in ControllerKind], help="controller to try (default hybrid)"
     )
-    parser.add_argument("--gains", type=Path, help="controller settings JSON (as for `forkfleet controller --config`)")
+    parser.add_argument(
+        "--gains", type=Path, help="controller settings JSON (as for `forkfleet controller --settings`)"
+    )
     parser.add_argument("--save", type=Path, required=True, metavar="OUT.rrd")
     parser.add_argument("--json", action="store_true", help="print the differences as JSON")
     return parser

@@ -106,11 +106,12 @@ def _override(text: str) -> tuple[str, str]:
     return key, value
 
 
-def add_zenoh_arguments(parser: argparse.ArgumentParser, config_flags: tuple[str, ...] = ("--zenoh-config",)) -> None:
-    """Add the Zenoh flags; ``config_flags`` names the config-file flag (``--config`` where no service config
-    takes that name)."""
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the Zenoh flags, the same on every command: ``--config`` is always the Zenoh configuration file."""
     group = parser.add_argument_group("zenoh")
-    group.add_argument(*config_flags, dest="zenoh_config", metavar="FILE", help="Zenoh JSON5 configuration file")
+    group.add_argument(
+        "--config", "--zenoh-config", dest="zenoh_config", metavar="FILE", help="Zenoh JSON5 configuration file"
+    )
     group.add_argument(
         "--mode",
         dest="zenoh_mode",

@@ -4,7 +4,7 @@ session, a thread per vehicle; for large fleets on few cores).
 Examples::
 
     forkfleet controller --vehicle forklift-1
-    forkfleet controller --vehicle forklift-1 --config controller.json --connect tcp/router:7447
+    forkfleet controller --vehicle forklift-1 --settings controller.json --connect tcp/router:7447
     forkfleet controller --vehicle forklift-1 --vehicle forklift-2 --vehicle forklift-3
 """
 
@@ -31,7 +31,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--vehicle", required=True, action="append", help="vehicle id (repeat for several vehicles in one process)"
     )
-    parser.add_argument("--config", type=Path, help="controller settings (JSON): controller, gains, options, ...")
+    parser.add_argument(
+        "--settings", type=Path, metavar="FILE", help="controller settings (JSON): controller, gains, options, ..."
+    )
     parser.add_argument(
         "--controller", choices=[kind.value for kind in ControllerKind], help="override the configured controller"
     )
@@ -48,8 +50,8 @@ def run(args: argparse.Namespace) -> int:
         profile = load_profile(args.profile)
         configs = {}
         for vehicle in vehicles:
-            if args.config:
-                config = ControllerConfig.from_file(args.config, vehicle, profile)
+            if args.settings:
+                config = ControllerConfig.from_file(args.settings, vehicle, profile)
             else:
                 config = ControllerConfig(vehicle, profile=profile)
             configs[vehicle] = replace(config, controller=args.controller) if args.controller else config

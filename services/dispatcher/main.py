@@ -20,7 +20,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         prog="forkfleet dispatcher", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--log-level", default="INFO")
-    add_zenoh_arguments(parser, ("--zenoh-config", "--config"))
+    add_zenoh_arguments(parser)
     return parser
 
 

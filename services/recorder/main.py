@@ -26,7 +26,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--split-size", type=float, default=512.0, metavar="MB", help="start a new file at MB")
     parser.add_argument("--split-duration", type=float, default=3600.0, metavar="S", help="new file every S s")
     parser.add_argument("--log-level", default="INFO")
-    add_zenoh_arguments(parser, ("--zenoh-config", "--config"))
+    add_zenoh_arguments(parser)
     return parser
 
 

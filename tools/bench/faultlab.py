@@ -136,7 +136,7 @@ class FaultLab:
         if name == "localisation":
             return ["localisation", "--vehicle", VEHICLE, "--port", self.nav_url, "--speed-input", *common]
         if name == "controller":
-            return ["controller", "--vehicle", VEHICLE, "--config", str(config), *common]
+            return ["controller", "--vehicle", VEHICLE, "--settings", str(config), *common]
         if name == "plc":
             return ["plc", "--vehicle", VEHICLE, "--port", self.plc_url, *common]
         if name == "dispatcher":

@@ -27,7 +27,7 @@ class OperatorError(RuntimeError):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the dispatcher (default 3)")
-    add_zenoh_arguments(parser, ("--config", "--zenoh-config"))
+    add_zenoh_arguments(parser)
 
 
 class Bus:

@@ -61,7 +61,7 @@ def write_router_config(folder: Path, config: dict[str, Any]) -> Path:
 
 def load_fleet(path: Path) -> Fleet:
     """A fleet from JSON: ``vehicles`` (a list of ids, or a count: forklift-1 …), optional ``operators`` and
-    ``root`` (a site file of ``forkfleet up --config`` will do). ``ValueError`` with the reason otherwise."""
+    ``root`` (a site file of ``forkfleet up --site`` will do). ``ValueError`` with the reason otherwise."""
     try:
         data = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:

@@ -1,10 +1,7 @@
-"""``forkfleet plc``: the actuation service, the PLC emulator and a probe for commissioning.
+"""``forkfleet plc probe``: read a PLC over its link (and, with the drive wheel lifted, bench-test it).
 
 Examples::
 
-    forkfleet plc --vehicle forklift-1 --port /dev/ttyS1            # the service
-    forkfleet plc emulate --listen 127.0.0.1:5020                   # RTU over TCP
-    forkfleet plc emulate --pty --link /tmp/plc                      # RTU on a pseudo-terminal (8N1)
     forkfleet plc probe --port socket://127.0.0.1:5020
     forkfleet plc probe --port /dev/ttyS1 --enable --speed 0.2 --steer 0.1 --truck-is-lifted
 """
@@ -12,62 +9,20 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
-import threading
 import time
-from pathlib import Path
 
 from services.plc.link import PlcError, PlcLink
 from services.plc.main import add_link_arguments, link_config
-from services.plc.registers import DEFAULT_MAP, RegisterMapError, Setpoints, load_map
-from sim.motors import MotorLimits
-from sim.plc.model import PlcConfig, PlcModel
-from sim.plc.server import PlcServer
+from services.plc.registers import RegisterMapError, Setpoints
 from tools.args import parse_angle, parse_float
 
-RAW_ARGV = True
-"""``forkfleet plc`` takes the service's flags or an action word; ``tools.cli`` passes argv through."""
 
-
-def _listen(text: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep or not port.isdigit():
-        raise argparse.ArgumentTypeError(f"--listen wants HOST:PORT, got {text!r}")
-    return host or "127.0.0.1", int(port)
-
-
-def emulate(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="forkfleet plc emulate", description="a PLC emulator (pymodbus, RTU)")
-    where = parser.add_mutually_exclusive_group(required=True)
-    where.add_argument("--pty", action="store_true", help="serve on a pseudo-terminal (8N1); its path is printed")
-    where.add_argument("--listen", type=_listen, metavar="HOST:PORT", help="serve RTU over TCP")
-    parser.add_argument("--link", type=Path, help="with --pty: the stable path of the port")
-    parser.add_argument("--watchdog", type=float, default=0.3, help="heartbeat watchdog, s (default 0.3)")
-    parser.add_argument("--line-rate", type=int, default=19200, help="with --pty: pace bytes at this baud (0: off)")
-    parser.add_argument("--register-map", type=Path, help="JSON register map")
-    parser.add_argument("--duration", type=float, help="stop after S seconds")
-    args = parser.parse_args(argv)
-    try:
-        rmap = load_map(args.register_map) if args.register_map else DEFAULT_MAP
-        if not 0.02 <= args.watchdog <= 10.0:
-            raise ValueError("--watchdog must be within 0.02–10 s")
-    except (ValueError, RegisterMapError) as error:
-        print(f"forkfleet plc emulate: {error}", file=sys.stderr)
-        return 2
-    model = PlcModel(PlcConfig(register_map=rmap, watchdog_timeout=args.watchdog, motors=MotorLimits()))
-    link = args.link or Path(f"/tmp/forkfleet-plc-{id(model):x}")
-    server = PlcServer(model, listen=args.listen, pty=link if args.pty else None, line_rate=args.line_rate or None)
-    with server:
-        print(f"PLC emulator on {server.url} (device id {rmap.device_id}, watchdog {args.watchdog} s)", flush=True)
-        with contextlib.suppress(KeyboardInterrupt):
-            threading.Event().wait(args.duration)
-    return 0
-
-
-def probe(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="forkfleet plc probe", description="read (and bench-test) a PLC")
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="forkfleet plc probe", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     add_link_arguments(parser)
     parser.add_argument("--count", type=int, default=1, help="readings to print")
     parser.add_argument("--interval", type=float, default=0.1)
@@ -80,7 +35,10 @@ def probe(argv: list[str]) -> int:
         action="store_true",
         help="confirm the drive wheel is off the ground: required to move anything",
     )
-    args = parser.parse_args(argv)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
     moving = args.enable or args.speed or args.steer or args.reset
     if moving and not args.truck_is_lifted:
         print(
@@ -133,11 +91,4 @@ def probe(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    if args and args[0] == "emulate":
-        return emulate(args[1:])
-    if args and args[0] == "probe":
-        return probe(args[1:])
-    from services.plc.main import main as service_main
-
-    return service_main(args)
+    return run(build_parser().parse_args(argv))
