@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 import math
+import platform
 from typing import Any
 
 import pytest
 
-from tests.golden.controller import GOLDEN, fingerprint
+from tests.golden.controller import GOLDEN, pinned_fingerprint
 
 
 def _differences(expected: Any, actual: Any, path: str = "") -> list[str]:
@@ -32,7 +33,11 @@ def _differences(expected: Any, actual: Any, path: str = "") -> list[str]:
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(
+    platform.machine() not in ("x86_64", "AMD64"),
+    reason="the fingerprint holds x86-64 AVX2 rounding of numpy's sin/cos; other instruction sets round otherwise",
+)
 def test_every_controller_matches_its_stored_fingerprint() -> None:
     stored = json.loads(GOLDEN.read_text())
-    differences = _differences(stored, json.loads(json.dumps(fingerprint())))
+    differences = _differences(stored, pinned_fingerprint())
     assert not differences, f"{len(differences)} values differ, first: {differences[:10]}"

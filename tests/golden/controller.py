@@ -4,12 +4,20 @@ the ring, single runs (float arithmetic) and batches (numpy), from fixed seeds.
 ``tests/test_controller_golden.py`` holds today's code to the stored fingerprint (to 1e-9), so a restructuring
 that changes behaviour shows up; ``python -m tests.golden.controller --write`` stores a new one after a change
 that is meant to alter it.
+
+The batches run numpy's vectorised sin/cos, whose AVX-512 kernels round differently (by an ulp or two) from the
+AVX2 ones; a closed loop of thousands of steps carries that into the 1e-9 digits. Both the stored fingerprint and
+the test's therefore come from a fresh interpreter with the AVX-512 dispatch switched off (``SIMD_ENVIRONMENT``),
+so the fingerprint is the same on every x86-64 machine with AVX2, with or without AVX-512.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -20,6 +28,8 @@ from sim.closed_loop import Scenario, simulate, simulate_batch
 from sim.scenarios import scenario
 
 GOLDEN = Path(__file__).with_name("controller.json")
+SIMD_ENVIRONMENT = {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}
+"""Read by numpy at import: its AVX-512 groups off, its ufuncs take the AVX2 kernels the fingerprint holds."""
 CONTROLLERS = ("hybrid", "global", "robust")
 PAPER_SCENARIOS = ("paper-experiment", "paper-sim-none", "paper-sim-random", "paper-sim-constant")
 RING_RUNS = 96
@@ -63,12 +73,28 @@ def fingerprint() -> dict[str, Any]:
     return result
 
 
+def pinned_fingerprint() -> Any:
+    """``fingerprint()`` computed in a fresh interpreter under ``SIMD_ENVIRONMENT``, as JSON values."""
+    done = subprocess.run(
+        [sys.executable, "-m", "tests.golden.controller", "--json"],
+        env={**os.environ, **SIMD_ENVIRONMENT},
+        cwd=Path(__file__).parents[2],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(done.stdout)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--write", action="store_true", help=f"store the fingerprint in {GOLDEN}")
+    parser.add_argument("--json", action="store_true", help="print this interpreter's fingerprint as JSON")
     args = parser.parse_args()
-    data = fingerprint()
-    text = json.dumps(data, indent=1, sort_keys=True)
+    if args.json:
+        print(json.dumps(fingerprint()))
+        return 0
+    text = json.dumps(pinned_fingerprint(), indent=1, sort_keys=True)
     if args.write:
         GOLDEN.write_text(text + "\n")
         print(f"wrote {GOLDEN}")

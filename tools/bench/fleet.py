@@ -1,5 +1,7 @@
 """``forkfleet bench fleet [--vehicles N]``: the most trucks this machine runs at 10 Hz with the pose → setpoint
-p99 within 20 ms and no pose without its setpoint (the stack of ``tools.bench.latency``, N trucks at a time).
+p99 within 20 ms and no pose without its setpoint (the stack of ``tools.bench.latency``, N trucks at a time),
+for each controller of ``--fleet-controllers``; at the first size, the pass-through stand-ins too (the floor
+each controller's p50 is held against, same run).
 
 Without ``--vehicles`` the sizes of ``--fleet-sizes`` are tried in order until one fails; with it, N alone.
 Several trucks share each controller and plc process (``--per-process``; one Zenoh session and a thread per
@@ -11,14 +13,18 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from tools.args import positive_float, positive_int
-from tools.bench.latency import Bench, Trucks, percentile
 from tools.bench.report import BenchReport, Figure
+from tools.bench.setpoints import percentile
+from tools.bench.stack import Bench, Trucks
 
 P99_LIMIT_MS = 20.0
 TARGET = 50
+OVER_FLOOR_LIMIT = 1.2
+CONTROLLERS = ("hybrid", "robust")
 
 
 def fleet_sizes(text: str) -> list[int]:
@@ -30,6 +36,15 @@ def fleet_sizes(text: str) -> list[int]:
     if any(size < 1 for size in sizes) or sizes != sorted(set(sizes)):
         raise argparse.ArgumentTypeError(f"{text!r}: truck counts must be >= 1 and increasing")
     return sizes
+
+
+def controllers(text: str) -> tuple[str, ...]:
+    """``hybrid,robust``: controllers the goals ask for, each once."""
+    names = tuple(part.strip() for part in text.split(","))
+    unknown = [name for name in names if name not in CONTROLLERS]
+    if unknown or not names or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"{text!r} must name {' and/or '.join(CONTROLLERS)}, each once")
+    return names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,6 +66,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--plc-rate", type=positive_float, default=10.0, help="plc loop rate (default 10 Hz)")
     parser.add_argument(
+        "--fleet-controllers",
+        type=controllers,
+        default=CONTROLLERS,
+        help="the controllers each fleet size is driven with, in order (default hybrid,robust)",
+    )
+    parser.add_argument(
+        "--fleet-floor",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="at the first size, also the pass-through stand-ins (tools.bench.passthrough), the floor (default on)",
+    )
+    parser.add_argument(
         "--fleet-tls",
         dest="tls",
         action=argparse.BooleanOptionalAction,
@@ -59,34 +86,89 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def largest(sizes: list[int], args: argparse.Namespace, secure: bool, report: BenchReport) -> int:
-    """The largest of ``sizes`` (tried in order until one fails) that meets the limits."""
-    best = 0
+@dataclass
+class FleetRun:
+    """One fleet size driven: by whom, its latencies (s), and the CPU share of each role (1 core = 1.0)."""
+
+    size: int
+    who: str
+    latencies: list[float] = field(default_factory=list)
+    missing: int = 0
+    untimed: int = 0
+    cpu: dict[str, float] = field(default_factory=dict)
+    error: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return not self.error and bool(self.latencies) and self.p(99) <= P99_LIMIT_MS and not self.missing
+
+    def p(self, q: float) -> float:
+        return percentile(self.latencies, q) * 1e3 if self.latencies else float("inf")
+
+    def row(self) -> str:
+        if self.error:
+            return f"{self.who}, {self.size} trucks: {self.error}"
+        total = len(self.latencies) + self.missing + self.untimed
+        cpu = ", ".join(f"{name} {100 * value:.0f} %" for name, value in self.cpu.items())
+        return (
+            f"{self.who}, {self.size} trucks: p99 {self.p(99):.1f} ms, p50 {self.p(50):.2f} ms, "
+            f"{self.missing}/{total} poses without a setpoint, {self.untimed} untimed (speed unchanged); "
+            f"CPU (1 core = 100 %) {cpu}"
+        )
+
+
+def largest(
+    sizes: list[int], args: argparse.Namespace, report: BenchReport, controller: str, secure: bool = False
+) -> tuple[int, FleetRun]:
+    """The largest of ``sizes`` (tried in order until one fails) that meets the limits, and the first size's run."""
+    best, first = 0, None
     for size in sizes:
-        row, passed = _drive_fleet(size, args, secure)
-        report.notes.append(("secured: " if secure else "") + row)
-        if not passed:
+        run = drive_fleet(size, args, controller=controller, secure=secure)
+        report.notes.append(("secured: " if secure else "") + run.row())
+        first = first or run
+        if not run.passed:
             break
         best = size
-    return best
+    assert first is not None, "fleet sizes are never empty"
+    return best, first
 
 
 def run(args: argparse.Namespace) -> BenchReport:
     report = BenchReport("fleet")
     sizes = [args.vehicles] if args.vehicles else args.fleet_sizes
-    best = largest(sizes, args, False, report)
-    report.figures["trucks_at_10hz"] = Figure(
-        float(best), "trucks", target=f">= {TARGET} (p99 <= {P99_LIMIT_MS:g} ms, no loss)", met=best >= TARGET
-    )
+    limits = f"p99 <= {P99_LIMIT_MS:g} ms, no loss"
+    firsts: dict[str, FleetRun] = {}
+    best: dict[str, int] = {}
+    for controller in args.fleet_controllers:
+        best[controller], firsts[controller] = largest(sizes, args, report, controller)
+        name = "trucks_at_10hz" if controller == "hybrid" else f"trucks_at_10hz_{controller}"
+        report.figures[name] = Figure(
+            float(best[controller]), "trucks", target=f">= {TARGET} ({limits})", met=best[controller] >= TARGET
+        )
+    if args.fleet_floor:
+        floor = drive_fleet(sizes[0], args, pass_through=True)
+        report.notes.append(floor.row())
+        for controller, first in firsts.items():
+            if floor.latencies and first.latencies:
+                value, base = first.p(50), floor.p(50)
+                report.figures[f"{controller}_over_floor_p50"] = Figure(
+                    value,
+                    "ms",
+                    baseline=f"pass-through floor p50, {sizes[0]} trucks, same run",
+                    baseline_value=base,
+                    target=f"ratio <= {OVER_FLOOR_LIMIT}",
+                    met=value <= OVER_FLOOR_LIMIT * base,
+                )
     if args.tls:
-        secured = largest(sizes, args, True, report)
+        controller = args.fleet_controllers[0]
+        secured, _ = largest(sizes, args, report, controller, secure=True)
         report.figures["trucks_at_10hz_secured"] = Figure(
             float(secured),
             "trucks",
-            baseline="the same without TLS, same run",
-            baseline_value=float(best) or None,
+            baseline=f"the same without TLS ({controller}), same run",
+            baseline_value=float(best[controller]) or None,
             target="ratio >= 0.9",
-            met=best > 0 and secured / best >= 0.9,
+            met=best[controller] > 0 and secured / best[controller] >= 0.9,
         )
     report.notes.append(
         f"{args.per_process} trucks per controller process and per plc process (one Zenoh session, a thread per "
@@ -96,25 +178,35 @@ def run(args: argparse.Namespace) -> BenchReport:
     return report
 
 
-def _drive_fleet(size: int, args: argparse.Namespace, secure: bool = False) -> tuple[str, bool]:
+def drive_fleet(
+    size: int, args: argparse.Namespace, controller: str = "hybrid", secure: bool = False, pass_through: bool = False
+) -> FleetRun:
     """One fleet size on a fresh stack (``secure``: mutual TLS and the ACL, a controller and a plc identity per
-    group of trucks): its report line, and whether it met the p99 and loss limits."""
+    group of trucks; ``pass_through``: the stand-ins, grouped alike)."""
+    who = "pass-through" if pass_through else controller
+    result = FleetRun(size, who)
     with tempfile.TemporaryDirectory() as tmp:
         names = tuple(f"bench-{i + 1}" for i in range(size))
         bench = Bench(Path(tmp), secure=secure, vehicles=names, per_process=args.per_process)
         try:
-            trucks = Trucks(bench, size, args.per_process, args.plc_rate, stamps="server")
+            trucks = Trucks(
+                bench,
+                size,
+                args.per_process,
+                args.plc_rate,
+                stamps="server",
+                pass_through=pass_through,
+                controller=controller,
+            )
             extra = {"emulated PLCs": trucks.emulators.pid}
             before, begin = bench.cpu_seconds(extra), time.monotonic()
-            latencies, total, missing = trucks.drive(args.fleet_seconds)
+            timings = trucks.drive(args.fleet_seconds)
             now = bench.cpu_seconds(extra)
-            share = {k: (v - before[k]) / (time.monotonic() - begin) for k, v in now.items()}
+            result.cpu = {k: (v - before[k]) / (time.monotonic() - begin) for k, v in now.items()}
+            result.latencies, result.missing, result.untimed = timings.latencies, timings.missing, timings.untimed
             trucks.close()
         except RuntimeError as error:
-            return f"{size} trucks: {error}", False
+            result.error = str(error)
         finally:
             bench.close()
-    p99 = percentile(latencies, 99) * 1e3 if latencies else float("inf")
-    cpu = ", ".join(f"{name} {100 * value:.0f} %" for name, value in share.items())
-    row = f"{size} trucks: p99 {p99:.1f} ms, {missing}/{total} poses without a setpoint; CPU (1 core = 100 %) {cpu}"
-    return row, p99 <= P99_LIMIT_MS and not missing
+    return result

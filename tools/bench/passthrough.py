@@ -2,15 +2,16 @@
 
 They do what any pose → setpoint pipeline of validated messages must do, and none of forkfleet's logic:
 
-- ``controller`` decodes each ``Pose2D`` (pydantic), answers with a ``DriveCommand`` of speed k_v ρ (the bench's
-  poses lie straight in front of the goal, so this is the speed the real law commands and it still ties each
-  setpoint to its pose) and publishes it;
+- ``controller`` decodes each ``Pose2D`` (pydantic), answers with a ``DriveCommand`` of speed k_v ρ carrying the pose's
+  stamp (the bench ties each setpoint to its pose by it) and publishes it;
 - ``plc`` decodes each ``DriveCommand`` and, from the thread that received it, writes enable, speed, steering and
   a heartbeat to the PLC's holding registers with pymodbus (RTU framing over TCP, as the real link); a 20 Hz
   thread keeps the PLC's watchdog fed.
 
-No goal tracking, law, command gate, enable sequencer, feedback or health. Run by the bench, never by a user:
-``python -m tools.bench.passthrough controller|plc --vehicle ID --connect ENDPOINT [--port URL]``.
+No goal tracking, law, command gate, enable sequencer, feedback or health. One process serves one truck or,
+like the services' ``--vehicle A --vehicle B``, several on one session (a PLC link per truck, ``--port`` in the
+same order). Run by the bench, never by a user:
+``python -m tools.bench.passthrough controller|plc --vehicle ID [--vehicle ID…] --connect ENDPOINT [--port URL…]``.
 """
 
 from __future__ import annotations
@@ -92,24 +93,35 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(prog="python -m tools.bench.passthrough", description=__doc__)
     parser.add_argument("role", choices=("controller", "plc"))
-    parser.add_argument("--vehicle", required=True)
+    parser.add_argument("--vehicle", action="append", required=True, help="a truck served (repeatable)")
     parser.add_argument("--connect", required=True, metavar="ENDPOINT")
-    parser.add_argument("--port", help="the PLC's socket:// URL (plc)")
+    parser.add_argument("--port", action="append", default=[], help="each truck's PLC as socket://HOST:PORT (plc)")
     args = parser.parse_args(argv)
-    if args.role == "plc" and not (args.port or "").startswith("socket://"):
-        parser.error("plc needs --port socket://HOST:PORT")
+    if args.role == "plc" and (
+        len(args.port) != len(args.vehicle) or not all(url.startswith("socket://") for url in args.port)
+    ):
+        parser.error("plc needs one --port socket://HOST:PORT per --vehicle, in the same order")
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
     session = zenoh.open(client_config(args.connect))
     try:
-        token = session.liveliness().declare_token(ALIVE.key(args.vehicle, args.role))
+        tokens = [session.liveliness().declare_token(ALIVE.key(vehicle, args.role)) for vehicle in args.vehicle]
         if args.role == "controller":
-            run_controller(session, args.vehicle)
+            for vehicle in args.vehicle:
+                run_controller(session, vehicle)
             stop.wait()
         else:
-            run_plc(session, args.vehicle, args.port, stop)
-        token.undeclare()
+            links = [
+                threading.Thread(target=run_plc, args=(session, vehicle, url, stop), daemon=True)
+                for vehicle, url in zip(args.vehicle, args.port, strict=True)
+            ]
+            for link in links:
+                link.start()
+            for link in links:
+                link.join()
+        for token in tokens:
+            token.undeclare()
     finally:
         session.close()
     return 0

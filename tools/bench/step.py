@@ -3,7 +3,8 @@ service runs), warm (back to back) and cold (after the ~100 ms a service sleeps 
 paper's hybrid law measured in the same run.
 
 The poses are a recorded approach (a simulated robust run on the experiment scenario), so each controller's
-memory evolves as it would on a truck.
+memory evolves as it would on a truck. Beside them, the robust step's floor: its evaluations of the navigation
+variables alone, timed the same way, which no restructuring of the code removes.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 
 from services.controller.command import Goal2D
 from services.controller.controllers import CONTROLLERS
+from services.controller.law import navigation
 from services.controller.modes import ControllerKind
 from sim.closed_loop import simulate
 from sim.scenarios import scenario
@@ -64,6 +66,35 @@ def step_times(kind: ControllerKind, samples: list[Sample], pause: float, cold_s
     return statistics.median(warm) * 1e6, statistics.median(cold) * 1e6
 
 
+ROBUST_NAVIGATIONS = 6
+"""How many times one robust sample evaluates the navigation variables (4)–(6): forward and reversed for the
+direction, in the frame of travel, to the goal, to the corridor's goal and to the carrot."""
+
+
+def geometry_times(samples: list[Sample], pause: float, cold_samples: int) -> tuple[float, float]:
+    """The robust step's floor: its ``ROBUST_NAVIGATIONS`` evaluations of the navigation variables and nothing
+    else (median µs, warm and cold as ``step_times``). No change of code shape removes them without changing
+    what the controller computes."""
+    goal = scenario("paper-experiment").goal
+
+    def geometry(pose: tuple[float, float, float]) -> None:
+        for _ in range(ROBUST_NAVIGATIONS):
+            navigation(*pose, *goal)
+
+    warm = []
+    for pose, _ in samples:
+        begin = time.perf_counter()
+        geometry(pose)
+        warm.append(time.perf_counter() - begin)
+    cold = []
+    for pose, _ in samples[:cold_samples]:
+        time.sleep(pause)
+        begin = time.perf_counter()
+        geometry(pose)
+        cold.append(time.perf_counter() - begin)
+    return statistics.median(warm) * 1e6, statistics.median(cold) * 1e6
+
+
 def run(args: argparse.Namespace) -> BenchReport:
     samples = approach()
     report = BenchReport("step")
@@ -81,6 +112,15 @@ def run(args: argparse.Namespace) -> BenchReport:
                 target="ratio <= 2" if kind is ControllerKind.ROBUST else None,
                 met=value <= 2.0 * baseline if kind is ControllerKind.ROBUST else None,
             )
+    floor_warm, floor_cold = geometry_times(samples, args.step_pause, args.step_samples)
+    for label, value, baseline in (("warm", floor_warm, hybrid_warm), ("cold", floor_cold, hybrid_cold)):
+        report.figures[f"robust_geometry_floor_{label}"] = Figure(
+            value, "µs", baseline=f"hybrid step, {label}", baseline_value=baseline
+        )
+    report.notes.append(
+        f"the robust step's floor: its {ROBUST_NAVIGATIONS} evaluations of the navigation variables alone, "
+        f"{floor_warm / hybrid_warm:.1f}× the hybrid's whole step warm, {floor_cold / hybrid_cold:.1f}× cold"
+    )
     report.notes.append(
         f"{len(samples)} poses of a robust approach on paper-experiment; cold = after {args.step_pause * 1e3:.0f} ms "
         f"asleep, median of {args.step_samples}; hybrid {hybrid_warm:.1f} µs warm, {hybrid_cold:.1f} µs cold"
