@@ -4,7 +4,7 @@ paper's hybrid law measured in the same run.
 
 The poses are a recorded approach (a simulated robust run on the experiment scenario), so each controller's
 memory evolves as it would on a truck. Beside them, the robust step's floor: its evaluations of the navigation
-variables alone, timed the same way, which no restructuring of the code removes.
+variables alone, timed the same way: what the step needs before any of its own logic.
 """
 
 from __future__ import annotations
@@ -12,13 +12,16 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from typing import Any
 
 from services.controller.command import Goal2D
 from services.controller.controllers import CONTROLLERS
 from services.controller.law import navigation
 from services.controller.modes import ControllerKind
+from services.controller.params import ControlParams
 from sim.closed_loop import simulate
 from sim.scenarios import scenario
 from tools.args import positive_int
@@ -44,65 +47,66 @@ def approach() -> list[Sample]:
     ]  # fmt: skip
 
 
-def step_times(kind: ControllerKind, samples: list[Sample], pause: float, cold_samples: int) -> tuple[float, float]:
-    """Median µs of one step, warm (every sample back to back) and cold (after ``pause`` s asleep)."""
+def step_times(samples: list[Sample], pause: float, cold_samples: int) -> dict[str, tuple[float, float]]:
+    """Median µs of one step of every controller and of the robust step's floor, warm (every sample back to
+    back) and cold (after ``pause`` s asleep). The contenders take turns on each sample, so a drift of the
+    machine's speed during the run weighs on all of them alike."""
     base = scenario("paper-experiment")
-    params = replace(base.params, controller=kind)
-    law = CONTROLLERS[kind]
     goal = Goal2D(*base.goal, tolerance=base.tolerance)
-    state: Any = law.initial_state(())
-    warm = []
-    for pose, odometry in samples:
-        begin = time.perf_counter()
-        state, _ = law.step(state, pose, goal, params, base.control_period, odometry)
-        warm.append(time.perf_counter() - begin)
-    state = law.initial_state(())
-    cold = []
-    for pose, odometry in samples[:cold_samples]:
-        time.sleep(pause)
-        begin = time.perf_counter()
-        state, _ = law.step(state, pose, goal, params, base.control_period, odometry)
-        cold.append(time.perf_counter() - begin)
-    return statistics.median(warm) * 1e6, statistics.median(cold) * 1e6
+    steps: dict[str, Callable[[Any, Sample], Any]] = {}
+    for kind in ControllerKind:
+        law, params = CONTROLLERS[kind], replace(base.params, controller=kind)
+        steps[kind.value] = partial(_one_step, law.step, goal, params, base.control_period)
+    steps[FLOOR] = _geometry
+    initial = {kind.value: CONTROLLERS[kind].initial_state(()) for kind in ControllerKind} | {FLOOR: None}
+    warm: dict[str, list[float]] = {name: [] for name in steps}
+    state = dict(initial)
+    for sample in samples:
+        for name, step in steps.items():
+            begin = time.perf_counter()
+            state[name] = step(state[name], sample)
+            warm[name].append(time.perf_counter() - begin)
+    cold: dict[str, list[float]] = {name: [] for name in steps}
+    state = dict(initial)
+    for sample in samples[:cold_samples]:
+        for name, step in steps.items():
+            time.sleep(pause)
+            begin = time.perf_counter()
+            state[name] = step(state[name], sample)
+            cold[name].append(time.perf_counter() - begin)
+    return {name: (statistics.median(warm[name]) * 1e6, statistics.median(cold[name]) * 1e6) for name in steps}
 
 
-ROBUST_NAVIGATIONS = 6
-"""How many times one robust sample evaluates the navigation variables (4)–(6): forward and reversed for the
-direction, in the frame of travel, to the goal, to the corridor's goal and to the carrot."""
+def _one_step(
+    step: Callable[..., tuple[Any, Any]], goal: Goal2D, params: ControlParams, dt: float, state: Any, sample: Sample
+) -> Any:
+    pose, odometry = sample
+    return step(state, pose, goal, params, dt, odometry)[0]
 
 
-def geometry_times(samples: list[Sample], pause: float, cold_samples: int) -> tuple[float, float]:
+FLOOR = "robust_geometry_floor"
+ROBUST_NAVIGATIONS = 3
+"""How many times one robust sample on its approach evaluates the navigation variables (4)–(6): forward and
+reversed for the direction (the chosen frame's and the goal's are among them), and to the carrot."""
+GOAL = scenario("paper-experiment").goal
+
+
+def _geometry(state: None, sample: Sample) -> None:
     """The robust step's floor: its ``ROBUST_NAVIGATIONS`` evaluations of the navigation variables and nothing
-    else (median µs, warm and cold as ``step_times``). No change of code shape removes them without changing
-    what the controller computes."""
-    goal = scenario("paper-experiment").goal
-
-    def geometry(pose: tuple[float, float, float]) -> None:
-        for _ in range(ROBUST_NAVIGATIONS):
-            navigation(*pose, *goal)
-
-    warm = []
-    for pose, _ in samples:
-        begin = time.perf_counter()
-        geometry(pose)
-        warm.append(time.perf_counter() - begin)
-    cold = []
-    for pose, _ in samples[:cold_samples]:
-        time.sleep(pause)
-        begin = time.perf_counter()
-        geometry(pose)
-        cold.append(time.perf_counter() - begin)
-    return statistics.median(warm) * 1e6, statistics.median(cold) * 1e6
+    else, what the robust law cannot do without."""
+    for _ in range(ROBUST_NAVIGATIONS):
+        navigation(*sample[0], *GOAL)
 
 
 def run(args: argparse.Namespace) -> BenchReport:
     samples = approach()
     report = BenchReport("step")
-    times = {kind: step_times(kind, samples, args.step_pause, args.step_samples) for kind in ControllerKind}
-    hybrid_warm, hybrid_cold = times[ControllerKind.HYBRID]
-    for kind, (warm, cold) in times.items():
+    times = step_times(samples, args.step_pause, args.step_samples)
+    hybrid_warm, hybrid_cold = times[ControllerKind.HYBRID.value]
+    for kind in ControllerKind:
         if kind is ControllerKind.HYBRID:
             continue
+        warm, cold = times[kind.value]
         for label, value, baseline in (("warm", warm, hybrid_warm), ("cold", cold, hybrid_cold)):
             report.figures[f"{kind.value}_{label}"] = Figure(
                 value,
@@ -112,9 +116,9 @@ def run(args: argparse.Namespace) -> BenchReport:
                 target="ratio <= 2" if kind is ControllerKind.ROBUST else None,
                 met=value <= 2.0 * baseline if kind is ControllerKind.ROBUST else None,
             )
-    floor_warm, floor_cold = geometry_times(samples, args.step_pause, args.step_samples)
+    floor_warm, floor_cold = times[FLOOR]
     for label, value, baseline in (("warm", floor_warm, hybrid_warm), ("cold", floor_cold, hybrid_cold)):
-        report.figures[f"robust_geometry_floor_{label}"] = Figure(
+        report.figures[f"{FLOOR}_{label}"] = Figure(
             value, "µs", baseline=f"hybrid step, {label}", baseline_value=baseline
         )
     report.notes.append(
@@ -123,6 +127,7 @@ def run(args: argparse.Namespace) -> BenchReport:
     )
     report.notes.append(
         f"{len(samples)} poses of a robust approach on paper-experiment; cold = after {args.step_pause * 1e3:.0f} ms "
-        f"asleep, median of {args.step_samples}; hybrid {hybrid_warm:.1f} µs warm, {hybrid_cold:.1f} µs cold"
+        f"asleep, median of {args.step_samples}; the contenders take turns on each pose; "
+        f"hybrid {hybrid_warm:.1f} µs warm, {hybrid_cold:.1f} µs cold"
     )
     return report

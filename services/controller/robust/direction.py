@@ -4,8 +4,9 @@ law runs in whichever frame reaches the target more cheaply."""
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
-from services.common.numeric import Flag, Ops, Real
+from services.common.numeric import SCALAR, Flag, Ops, Real
 from services.controller.law import Navigation, navigation
 from services.controller.params import Gains, RobustOptions
 
@@ -19,13 +20,22 @@ def frame_navigation(
     return navigation(x, y, xp.where(reverse, theta + math.pi, theta), tx, ty, xp.where(reverse, tt + math.pi, tt))
 
 
-def choose_reverse(
+class Direction(NamedTuple):
+    """The frame of travel chosen, its navigation variables and the forward frame's (both already computed)."""
+
+    reverse: Flag
+    nav: Navigation
+    forward: Navigation
+
+
+def choose_direction(
     xp: Ops, was_reverse: Flag, pose: tuple[Real, Real, Real], target: tuple[Real, Real, Real], gains: Gains,
     options: RobustOptions,
-) -> Flag:  # fmt: skip
+) -> Direction:  # fmt: skip
     """Drive in reverse when the reversed truck reaches the target more cheaply (k_φ φ² + α²), switching only
     when the other frame costs less than ``direction_hysteresis`` of this one, and never within
-    ``direction_hold`` × ε_p of the target."""
+    ``direction_hold`` × ε_p of the target. The chosen frame's navigation variables are the ones
+    :func:`frame_navigation` gives (the same arithmetic), so the step does not compute them again."""
     x, y, theta = pose
     tx, ty, tt = target
     forward = navigation(x, y, theta, tx, ty, tt)
@@ -37,4 +47,15 @@ def choose_reverse(
     wanted = xp.where(was_reverse, xp.logical_not(switch_to_forward), switch_to_reverse)
     far = forward.rho > options.direction_hold * gains.eps_p
     reverse: Flag = xp.where(far, wanted, was_reverse)
-    return reverse
+    if xp is SCALAR:
+        return Direction(reverse, backward if reverse else forward, forward)
+    chosen = Navigation(*(xp.where(reverse, b, f) for f, b in zip(forward, backward, strict=True)))
+    return Direction(reverse, chosen, forward)
+
+
+def choose_reverse(
+    xp: Ops, was_reverse: Flag, pose: tuple[Real, Real, Real], target: tuple[Real, Real, Real], gains: Gains,
+    options: RobustOptions,
+) -> Flag:  # fmt: skip
+    """Whether :func:`choose_direction` drives in reverse."""
+    return choose_direction(xp, was_reverse, pose, target, gains, options).reverse

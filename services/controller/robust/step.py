@@ -11,7 +11,7 @@ from services.controller.command import Command, Goal2D, Odometry, Pose
 from services.controller.law import Navigation, lyapunov_global, lyapunov_local, navigation, steer_global, steer_local
 from services.controller.modes import Mode
 from services.controller.params import ControlParams, Gains, RobustOptions
-from services.controller.robust.direction import choose_reverse, frame_navigation
+from services.controller.robust.direction import choose_direction
 from services.controller.robust.estimator import filter_pose
 from services.controller.robust.manoeuvres import (
     Corridor,
@@ -107,16 +107,16 @@ def _drive(
     target = (xp.where(staging, sx, gx), xp.where(staging, sy, gy), xp.where(staging, st, gt))
     tx, ty, tt = target
 
-    reverse = choose_reverse(xp, state.reverse, estimate, target, gains, options)
+    reverse, nav, forward = choose_direction(xp, state.reverse, estimate, target, gains, options)
     frame_theta = xp.where(reverse, et + math.pi, et)
     frame_goal = xp.where(reverse, tt + math.pi, tt)
-    nav = frame_navigation(xp, estimate, target, reverse)
-    to_goal = navigation(ex, ey, et, gx, gy, gt)
+    # One truck on its way to the goal: the target is the goal, so the forward frame's variables are to_goal's.
+    one = xp is SCALAR
+    to_goal = forward if one and not staging else navigation(ex, ey, et, gx, gy, gt)
     lane = corridor(xp, nav, was_local, staging, gains, options)
     last_sign = xp.where(state.last_v * xp.where(reverse, -1.0, 1.0) < 0.0, -1.0, 1.0)
     nav_c = carrot(xp, estimate, frame_theta, (tx, ty, frame_goal), options.carrot_distance)
     # One truck: only what is in force is computed (``where`` evaluates both sides); a batch computes all.
-    one = xp is SCALAR
     v_frame: Real
     delta_frame: Real
     if one and staging:
@@ -152,8 +152,13 @@ def _drive(
     steer_gap = xp.abs(turn.delta - frame_sign * wheel_angle)
     scale = xp.clip(1.0 - steer_gap / options.steer_gap_band, options.steer_gap_floor, 1.0)
     v_frame = xp.where(turn.active, turn.v, turn.v * scale)
-    skip = in_goal_corridor(
-        xp, estimate, goal, state.staging_side < 0.0, options.staging_skip_share * state.staging_distance, options
+    # Skipping the staging pose means something only while staging.
+    skip: Flag = (
+        False
+        if one and not staging
+        else in_goal_corridor(
+            xp, estimate, goal, state.staging_side < 0.0, options.staging_skip_share * state.staging_distance, options
+        )
     )
     motion = Motion(
         to_goal=to_goal,
