@@ -26,6 +26,7 @@ from schemas.keys import (
     GOAL_CANCEL,
     GOAL_STATUS,
     HEALTH,
+    HEARTBEAT,
     PARAMS,
     POSE,
     STATE,
@@ -123,7 +124,8 @@ def grants(identity: str, fleet: Fleet) -> Grants:
             return Grants(
                 put=(CMD.key(name, root=r), STATE.key(name, root=r), GOAL_STATUS.key(name, root=r),
                      PARAMS.key(name, root=r), *health),
-                subscribe=(POSE.key(name, root=r), ESTOP.key(name, root=r), FEEDBACK.key(name, root=r)),
+                subscribe=(POSE.key(name, root=r), ESTOP.key(name, root=r), FEEDBACK.key(name, root=r),
+                           HEARTBEAT.key(FLEET_WIDE, root=r)),
                 serve=(GOAL.key(name, root=r), GOAL_CANCEL.key(name, root=r)),
                 token=tuple(token),
             )  # fmt: skip
@@ -142,7 +144,7 @@ def grants(identity: str, fleet: Fleet) -> Grants:
         return Grants(put=(*(TRUTH.key(v, root=r) for v in fleet.vehicles), *health), token=tuple(token))
     if role == "dispatcher":
         return Grants(
-            put=(*(ESTOP.key(v, root=r) for v in fleet.vehicles), *health),
+            put=(*(ESTOP.key(v, root=r) for v in fleet.vehicles), HEARTBEAT.key(FLEET_WIDE, root=r), *health),
             subscribe=tuple(spec.pattern("*", r) for spec in (POSE, GOAL_STATUS, STATE, FEEDBACK)),  # as declared
             serve=(f"{r}/{FLEET_WIDE}/dispatcher/**",),
             query=tuple(k for v in fleet.vehicles for k in (GOAL.key(v, root=r), GOAL_CANCEL.key(v, root=r))),
@@ -222,7 +224,11 @@ def access_control(fleet: Fleet, by: str = "cert_common_names") -> dict[str, Any
 
 
 SIZE_CLASSES: tuple[tuple[str, int, tuple[str, ...]], ...] = (
-    ("samples", 4 * 1024, ("pose", "truth", "cmd", "feedback", "state", "estop", "goal/status", "goal", "goal/cancel")),
+    (
+        "samples",
+        4 * 1024,
+        ("pose", "truth", "cmd", "feedback", "state", "estop", "goal/status", "goal", "goal/cancel", "heartbeat"),
+    ),
     ("reports", 64 * 1024, ("params", "health/*")),
     ("dispatcher", 1024 * 1024, ()),
 )

@@ -17,6 +17,7 @@ from schemas.messages import (
     ControllerState,
     DriveCommand,
     EStop,
+    FleetHeartbeat,
     Goal,
     GoalStatus,
     Health,
@@ -76,10 +77,11 @@ DISPATCH_GOAL = KeySpec("dispatch_goal", "dispatcher/goal", Goal, "query", scope
 DISPATCH_MISSION = KeySpec("dispatch_mission", "dispatcher/mission", Mission, "query", scope="fleet")
 DISPATCH_REQUEST = KeySpec("dispatch_request", "dispatcher/request", DispatchRequest, "query", scope="fleet")
 DISPATCH_STATUS = KeySpec("dispatch_status", "dispatcher/status", FleetStatus, "query", scope="fleet")
+HEARTBEAT = KeySpec("heartbeat", "heartbeat", FleetHeartbeat, "publication", scope="fleet")
 
 KEY_TABLE: tuple[KeySpec, ...] = (
     POSE, CMD, STATE, GOAL, GOAL_STATUS, FEEDBACK, ESTOP, TRUTH, HEALTH, ALIVE, GOAL_CANCEL, PARAMS,
-    DISPATCH_GOAL, DISPATCH_MISSION, DISPATCH_REQUEST, DISPATCH_STATUS,
+    DISPATCH_GOAL, DISPATCH_MISSION, DISPATCH_REQUEST, DISPATCH_STATUS, HEARTBEAT,
 )  # fmt: skip
 
 

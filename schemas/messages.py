@@ -221,6 +221,20 @@ class EStop(Message):
     """On a release by an operator: the hold to release (default: the sender's own)."""
 
 
+class FleetHeartbeat(Message):
+    """The fleet server's pulse, which every truck must keep hearing (the remote e-stop's dead-man).
+
+    Only its arrival counts: a truck judges it by its own clock when it comes, never by ``stamp`` or ``seq``
+    (which are for the recording). With the router's ACL only the dispatcher may put it.
+    """
+
+    SCHEMA = "forkfleet.FleetHeartbeat"
+
+    stamp: Stamp
+    source: Identity
+    seq: Count
+
+
 class Health(Message):
     """A service's counters, published at 1 Hz."""
 

@@ -18,6 +18,7 @@ from schemas import (
     DispatchRequest,
     DriveCommand,
     EStop,
+    FleetHeartbeat,
     FleetStatus,
     Goal,
     GoalCancel,
@@ -101,6 +102,7 @@ EXAMPLES: dict[type[Message], dict[str, object]] = {
         odometer=1234.5,
     ),
     EStop: dict(stamp=8, vehicle="forklift-1", engaged=True, source="cli", reason="operator"),
+    FleetHeartbeat: dict(stamp=9, source="dispatcher", seq=3),
     Health: dict(
         stamp=9,
         service="localisation",
@@ -270,6 +272,7 @@ def test_messages_are_immutable() -> None:
         ("fleet/forklift-1/params", ControllerParams, "forklift-1", None),
         ("fleet/_/dispatcher/mission", Mission, "_", None),
         ("fleet/_/dispatcher/status", FleetStatus, "_", None),
+        ("fleet/_/heartbeat", FleetHeartbeat, "_", None),
         ("fleet/forklift-1/goal/cancel", GoalCancel, "forklift-1", None),
         ("fleet/forklift-1/params", ControllerParams, "forklift-1", None),
         ("fleet/_/dispatcher/mission", Mission, "_", None),
@@ -289,6 +292,7 @@ def test_key_table_resolves_every_key(key: str, model: type[Message], vehicle: s
     [
         "fleet/_/pose",
         "fleet/forklift-1/dispatcher/goal",
+        "fleet/forklift-1/heartbeat",
         "fleet/Bad/pose",
         "fleet/forklift-1",
         "other/forklift-1/pose",

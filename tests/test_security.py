@@ -195,6 +195,8 @@ FORGERIES = (
     ("dispatcher", "fleet/forklift-1/cmd"),
     ("dispatcher", "fleet/forklift-1/goal/status"),
     ("localisation/forklift-2", "fleet/forklift-2/truth"),
+    ("operator/alice", "fleet/_/heartbeat"),
+    ("controller/forklift-2", "fleet/_/heartbeat"),
 )
 """(who, the key it must not put on)."""
 LEGITIMATE = (
@@ -203,6 +205,7 @@ LEGITIMATE = (
     ("plc/forklift-2", "fleet/forklift-2/feedback"),
     ("dispatcher", "fleet/forklift-1/estop"),
     ("sim", "fleet/forklift-2/truth"),
+    ("dispatcher", "fleet/_/heartbeat"),
 )
 
 
@@ -217,6 +220,7 @@ def test_what_each_identity_cannot_put(security: Path, secure_router: int) -> No
         "plc/forklift-1": Watch(secured(security, port, "plc/forklift-1"), "fleet/forklift-1/cmd"),
         "controller/forklift-1": Watch(secured(security, port, "controller/forklift-1"), "fleet/forklift-1/pose"),
         "controller/forklift-2": Watch(secured(security, port, "controller/forklift-2"), "fleet/forklift-2/cmd"),
+        "controller/forklift-1 heartbeat": Watch(secured(security, port, "controller/forklift-1"), "fleet/_/heartbeat"),
     }
     attempts = 20
     publishers = [(sessions[who].declare_publisher(key), who, key) for who, key in FORGERIES + LEGITIMATE]
@@ -233,6 +237,8 @@ def test_what_each_identity_cannot_put(security: Path, secure_router: int) -> No
     assert watchers["plc/forklift-1"].saw("fleet/forklift-1/cmd") == attempts, "only the controller's own commands"
     assert watchers["controller/forklift-1"].saw("fleet/forklift-1/pose") == attempts, "only localisation's poses"
     assert watchers["controller/forklift-2"].saw("fleet/forklift-2/cmd") == 0, "a controller cannot read cmd"
+    heartbeats = watchers["controller/forklift-1 heartbeat"].saw("fleet/_/heartbeat")
+    assert heartbeats == attempts, "a controller hears the dispatcher's heartbeat, and no one else's"
     assert not leaked, f"forged puts that reached the recorder: {leaked} ({accepted})"
     for session in [*sessions.values(), *(w.session for w in watchers.values())]:
         session.close()

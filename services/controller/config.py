@@ -12,6 +12,7 @@ from schemas import Goal
 from schemas.vehicle import PAPER_TRUCK, VehicleProfile
 from services.common.limits import DriveLimits
 from services.common.profile import drive_limits
+from services.controller.fleet_link import CommsLossPolicy
 from services.controller.modes import ControllerKind
 from services.controller.params import GAIN_SETS, Gains, Options, RobustOptions, gain_set
 from services.controller.progress import ProgressPolicy
@@ -48,6 +49,8 @@ class ControllerConfig:
     """Controllers a goal may ask for."""
     progress: ProgressPolicy = field(default_factory=ProgressPolicy)
     """When a goal that makes no progress is aborted."""
+    comms_loss: CommsLossPolicy = field(default_factory=CommsLossPolicy)
+    """What the truck does when the fleet heartbeat stops (default: hold after 1 s)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "controller", _kind(self.controller))
@@ -100,6 +103,8 @@ class ControllerConfig:
         options = Options(**data.pop("options", {}))
         if "progress" in data:
             data["progress"] = ProgressPolicy(**data["progress"])
+        if "comms_loss" in data:
+            data["comms_loss"] = CommsLossPolicy(**data["comms_loss"])
         robust = RobustOptions(**data.pop("robust", {}))
         if "workspace" in data:
             data["workspace"] = tuple(float(v) for v in data["workspace"])

@@ -207,6 +207,13 @@ class GoalTracker:
     def zero(self, reason: str) -> Output:
         return self._hold("stopped", reason)
 
+    def pause(self, reason: str) -> Output:
+        """Zero speed without ending the goal (the fleet heartbeat is missing): the time held does not count as
+        a stall, so the goal's progress check starts afresh when it drives on."""
+        if self.active is not None:
+            self.active.progress = None
+        return self._hold("stopped", reason)
+
     # -- internals ---------------------------------------------------------------------------------------------
     def _progress(self, active: ActiveGoal, now: int) -> ProgressCheck:
         if active.progress is None:

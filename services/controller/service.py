@@ -33,11 +33,13 @@ from schemas import (
     decode,
     now_ns,
 )
-from schemas.keys import CMD, ESTOP, FEEDBACK, GOAL, GOAL_CANCEL, GOAL_STATUS, PARAMS, POSE, STATE
+from schemas.common import FLEET_WIDE
+from schemas.keys import CMD, ESTOP, FEEDBACK, GOAL, GOAL_CANCEL, GOAL_STATUS, HEARTBEAT, PARAMS, POSE, STATE
 from services.common.limits import DriveLimits
 from services.common.requests import request_age_refusal
 from services.common.runtime import ServiceRuntime
 from services.controller.config import ControllerConfig
+from services.controller.fleet_link import FleetLink
 from services.controller.goals import GoalTracker, Output
 from services.controller.modes import Mode
 from services.controller.plausibility import PlausibilityLimits, PoseCheck
@@ -96,6 +98,7 @@ class ControllerService:
         self.stale_sent = False
         self.odometry: tuple[float, float, int] | None = None
         """The PLC's last wheel speed and steering angle, and when they came (the robust mode's pose filter)."""
+        self.fleet_link = FleetLink(config.comms_loss, started=clock())
         self._lock = threading.Lock()
 
     def run(self) -> None:
@@ -103,6 +106,7 @@ class ControllerService:
         rt.subscribe(POSE, self.on_pose)
         rt.subscribe(ESTOP, self.on_estop)
         rt.subscribe(FEEDBACK, self.on_feedback)
+        rt.subscribe(HEARTBEAT, self.on_heartbeat, vehicle=FLEET_WIDE)
         rt.declare(rt.session.declare_queryable(rt.key(GOAL), self.on_goal_query))
         rt.declare(rt.session.declare_queryable(rt.key(GOAL_CANCEL), self.on_cancel_query))
         g = self.config.gains
@@ -150,6 +154,10 @@ class ControllerService:
             odometry = None
             if self.odometry is not None and (now - self.odometry[2]) / 1e9 <= self.config.pose_timeout:
                 odometry = self.odometry[:2]
+            held, _ = self._fleet_hold(clock)
+            if held is not None:
+                self._emit(self.tracker.pause(held), [], now)
+                return
             out, statuses = self.tracker.on_pose(message, now, odometry)
             self._emit(out, statuses, now)
 
@@ -180,6 +188,23 @@ class ControllerService:
                 self.runtime.health.count("plc_foreign_epoch")
                 log.warning("%s: %s", self.config.vehicle, notice)
 
+    def _fleet_hold(self, clock: float) -> tuple[str | None, bool]:
+        """The comms-loss policy's reason to hold the truck (None: drive on), and whether the hold begins now."""
+        was_holding = self.fleet_link.holding
+        held = self.fleet_link.hold(clock)
+        began = held is not None and not was_holding
+        if began:
+            self.runtime.health.count("comms_loss_holds")
+            log.warning("%s: %s", self.config.vehicle, held)
+        return held, began
+
+    def on_heartbeat(self, message: Message, key: str) -> None:
+        with self._lock:
+            back = self.fleet_link.on_heartbeat(self.clock())
+            if back is not None:
+                log.warning("%s: %s", self.config.vehicle, back)
+                self.notice = back
+
     def _until_due(self) -> float:
         """Seconds to the next watch: the moment the last pose goes stale, at most ``WATCH_PERIOD``."""
         with self._lock:
@@ -194,6 +219,10 @@ class ControllerService:
             if (verdict := self.plc.verdict(clock)) is not None and self.tracker.active_goal_id() is not None:
                 log.warning("%s: %s: aborting the goal", self.config.vehicle, verdict)
                 self._emit(self.tracker.zero(verdict), self.tracker.abort(verdict, now_ns()), now_ns())
+            held, began = self._fleet_hold(clock)
+            if held is not None and began:
+                # Zero at once, not at the next pose: the dead-man acts within its timeout and one watch period.
+                self._emit(self.tracker.pause(held), [], now_ns())
             silent = clock - self.last_pose_time
             if silent <= self.config.pose_timeout:
                 return

@@ -31,6 +31,7 @@ from schemas import (
     decode,
     now_ns,
 )
+from schemas.common import FLEET_WIDE
 from schemas.keys import (
     ALIVE,
     DISPATCH_GOAL,
@@ -42,6 +43,7 @@ from schemas.keys import (
     GOAL,
     GOAL_CANCEL,
     GOAL_STATUS,
+    HEARTBEAT,
     POSE,
     STATE,
     match_key,
@@ -50,6 +52,7 @@ from services.common.requests import request_age_refusal
 from services.common.runtime import ServiceRuntime
 from services.dispatcher.estops import HeldEStops
 from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, MissionRun, VehicleInfo
+from services.dispatcher.heartbeat import HEARTBEAT_PERIOD, Heartbeat
 
 log = logging.getLogger(__name__)
 TICK = 0.1
@@ -66,6 +69,7 @@ class DispatcherService:
         self.clock = clock
         self.fleet = FleetState()
         self.estops = HeldEStops(lambda vehicle, message: self.runtime.publish(ESTOP, message, vehicle=vehicle))
+        self.heartbeat = Heartbeat(lambda message: self.runtime.publish(HEARTBEAT, message, vehicle=FLEET_WIDE))
         self._lock = threading.RLock()
 
     # -- wiring ------------------------------------------------------------------------------------------------
@@ -81,8 +85,9 @@ class DispatcherService:
         rt.serve_queries(rt.key(DISPATCH_REQUEST, "_"), self.handle_request)
         rt.serve_queries(rt.key(DISPATCH_STATUS, "_"), self.handle_status)
         log.info("dispatcher ready on %s/_/dispatcher/*", rt.root)
-        while not rt.stop_event.wait(TICK):
+        while not rt.stop_event.wait(min(TICK, HEARTBEAT_PERIOD)):
             try:
+                self.heartbeat.beat(self.clock())
                 self.tick()
             except Exception:  # one bad step must not end the dispatcher (and the e-stops it holds)
                 self.runtime.health.reject("tick_error", "see the log")

@@ -3,7 +3,8 @@
 
 - a fault that breaks the onboard loop: zero drive setpoint at the PLC within 300 ms, none non-zero until the fault
   is lifted, standstill within the stopping distance, then the goal resumed or failed with a reason;
-- a fault that must not stop the truck (dispatcher, recorder, a flood): the goal goes on;
+- the dispatcher's outage silences the fleet heartbeat: the same, once the comms-loss timeout has passed;
+- a fault that must not stop the truck (recorder, a flood): the goal goes on;
 - forged commands act for at most the command timeout and never lock the controller out; a forged release moves
   nothing;
 - after all of them, the recording lacks only what the recorder itself could not receive (its own outage, the
@@ -49,7 +50,7 @@ def test_outage(lab: FaultLab, fault: object) -> None:
     outcome = run_outage(lab, fault)  # type: ignore[arg-type]
     check(outcome)
     if outcome.expect_stop:
-        assert outcome.zero_after is not None and outcome.zero_after <= 0.3
+        assert outcome.zero_after is not None and outcome.zero_after - outcome.grace <= 0.3
         assert outcome.goal in ("resumed", "succeeded") or outcome.goal.startswith(("aborted: ", "ended")), row(outcome)
 
 

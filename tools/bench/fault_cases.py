@@ -3,9 +3,10 @@
 An *outage* fault is injected while the truck drives a goal at about 1 m/s and lifted after ``duration``; what
 counts: how soon the PLC's drive setpoint is zero, that it stays zero until the fault is lifted, that the truck
 stops within its stopping distance, and that the goal then resumes or fails with a reason (never left active
-with the truck standing). A fault that should not stop the truck (the dispatcher, the recorder, a flood) must
-leave the goal running. Forged commands and releases are judged by how long they act and whether the controller
-is locked out.
+with the truck standing). The dispatcher's outage silences the fleet heartbeat: the truck must stop once the
+comms-loss timeout has passed (``grace``), then within the same 300 ms. A fault that should not stop the truck
+(the recorder, a flood) must leave the goal running. Forged commands and releases are judged by how long they
+act and whether the controller is locked out.
 """
 
 from __future__ import annotations
@@ -21,10 +22,13 @@ from dataclasses import dataclass, field
 
 from schemas import DriveCommand, EStop, Goal, now_ns
 from schemas.keys import GOAL
+from services.controller.fleet_link import CommsLossPolicy
 from tools.bench.faultlab import FORGED_MARK, START, VEHICLE, FaultLab, Sample
 
 ZERO_WITHIN = 0.3
-"""s from a fault to a zero drive setpoint at the PLC."""
+"""s from a fault to a zero drive setpoint at the PLC (after its ``grace``)."""
+DEADMAN = CommsLossPolicy().timeout
+"""s the controllers wait for a silent fleet heartbeat before they stop the truck (their default)."""
 REACTION = 0.3
 """s the stopping distance allows before braking starts (the command timeout and the PLC's watchdog)."""
 BRAKING = 1.0
@@ -42,6 +46,8 @@ OBSERVE = 8.0
 class Outcome:
     fault: str
     expect_stop: bool
+    grace: float = 0.0
+    """s the stop may wait before ``ZERO_WITHIN`` starts (the comms-loss timeout when the fleet falls silent)."""
     zero_after: float | None = None
     nonzero_in_outage: int = 0
     standstill_after: float | None = None
@@ -69,12 +75,13 @@ class Fault:
     lift: Callable[[FaultLab], None]
     expect_stop: bool = True
     duration: float = 1.5
+    grace: float = 0.0
 
 
 # -- the faults ----------------------------------------------------------------------------------------------------
 def _kill(name: str) -> Fault:
     return Fault(f"SIGKILL {name}", lambda lab: lab.signal(name, signal.SIGKILL), lambda lab: lab.spawn(name),
-                 expect_stop=name not in ("dispatcher", "recorder"))  # fmt: skip
+                 expect_stop=name != "recorder", grace=_grace(name), duration=1.5 + _grace(name))  # fmt: skip
 
 
 def _stop(name: str) -> Fault:
@@ -82,8 +89,15 @@ def _stop(name: str) -> Fault:
         f"SIGSTOP {name}",
         lambda lab: lab.signal(name, signal.SIGSTOP),
         lambda lab: lab.signal(name, signal.SIGCONT),
-        expect_stop=name not in ("dispatcher", "recorder"),
+        expect_stop=name != "recorder",
+        grace=_grace(name),
+        duration=1.5 + _grace(name),  # long enough to stand still before the heartbeat is back
     )
+
+
+def _grace(name: str) -> float:
+    """The dispatcher beats the fleet heartbeat: without it the trucks stop after the comms-loss timeout."""
+    return DEADMAN if name == "dispatcher" else 0.0
 
 
 def _router_restart() -> Fault:
@@ -213,11 +227,16 @@ def drive(lab: FaultLab, goal_id: str) -> float | None:
     return time.monotonic()
 
 
-def stopping_distance(v0: float) -> float:
-    """The truck's stopping distance from ``v0``: it may still accelerate for the reaction time, then it brakes
-    (plus 5 cm for the motor loop's lag)."""
-    v1 = min(V_MAX, v0 + ACCELERATION * REACTION)
-    reacting = (v0 + v1) / 2 * REACTION
+def stopping_distance(v0: float, grace: float = 0.0) -> float:
+    """The truck's stopping distance from ``v0``: it may still accelerate for the reaction time (and a fault's
+    grace), then it brakes (plus 5 cm for the motor loop's lag)."""
+    reaction = REACTION + grace
+    v1 = min(V_MAX, v0 + ACCELERATION * reaction)
+    if v1 < V_MAX:
+        reacting = (v0 + v1) / 2 * reaction
+    else:  # at full speed before the reaction time is over
+        speeding = (V_MAX - v0) / ACCELERATION
+        reacting = (v0 + V_MAX) / 2 * speeding + V_MAX * (reaction - speeding)
     return reacting + v1 * v1 / (2 * BRAKING) + 0.05
 
 
@@ -230,12 +249,12 @@ def judge_stop(out: Outcome, samples: list[Sample], injected: float, lifted: flo
     out.nonzero_in_outage = sum(1 for s in samples if zero.t < s.t <= lifted and s.setpoint != 0.0)
     still = next((s for s in samples if s.t >= injected and s.speed == 0.0), None)
     start = next(s for s in samples if s.t >= injected)
-    out.allowed = stopping_distance(v0)
+    out.allowed = stopping_distance(v0, out.grace)
     if still is not None:
         out.standstill_after = still.t - injected
         out.travelled = math.hypot(still.x - start.x, still.y - start.y)
-    if out.zero_after > ZERO_WITHIN:
-        out.problems.append(f"zero after {out.zero_after * 1e3:.0f} ms")
+    if out.zero_after > ZERO_WITHIN + out.grace:
+        out.problems.append(f"zero after {out.zero_after * 1e3:.0f} ms (allowed {(ZERO_WITHIN + out.grace) * 1e3:.0f})")
     if out.nonzero_in_outage:
         out.problems.append(f"{out.nonzero_in_outage} cycles with a non-zero setpoint during the outage")
     if out.travelled is None or out.travelled > out.allowed:
@@ -262,7 +281,7 @@ def follow_goal(lab: FaultLab, goal_id: str, lifted: float, moving: str = "resum
 
 
 def run_outage(lab: FaultLab, fault: Fault) -> Outcome:
-    out = Outcome(fault.name, fault.expect_stop)
+    out = Outcome(fault.name, fault.expect_stop, fault.grace)
     prepare(lab)
     goal_id = f"f-{uuid.uuid4().hex[:6]}"
     at_speed = drive(lab, goal_id)

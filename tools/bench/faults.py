@@ -93,11 +93,12 @@ def run(args: argparse.Namespace) -> BenchReport:
         outcomes = run_all(lab, getattr(args, "faults", None))
         count_lost(lab, outcomes)
     stops = [o for o in outcomes if o.expect_stop]
-    worst = max((o.zero_after for o in stops if o.zero_after is not None), default=None)
+    worst = max((o.zero_after - o.grace for o in stops if o.zero_after is not None), default=None)
     report.figures["worst_time_to_zero_setpoint"] = Figure(
         None if worst is None else worst * 1e3,
         "ms",
-        target=f"<= {ZERO_WITHIN * 1e3:.0f} ms for every fault that stops the truck",
+        target=f"<= {ZERO_WITHIN * 1e3:.0f} ms for every fault that stops the truck (after the heartbeat timeout "
+        "for a silent fleet)",
         met=worst is not None and worst <= ZERO_WITHIN and all(o.zero_after is not None for o in stops),
         why=None if worst is not None else "no fault that stops the truck was run",
     )
