@@ -104,6 +104,11 @@ class VehicleStatus(Message):
     queued: int = Field(default=0, ge=0)
     mission_id: GoalId | None = None
     idle: bool = True
+    online: bool = True
+    """Every onboard service's liveliness token is seen (across the truck's link)."""
+    since: Stamp | None = None
+    """When the truck last came online or went offline, by the dispatcher's clock."""
+    offline_reason: Reason = ""
 
 
 class FleetStatus(Message):

@@ -27,11 +27,13 @@ def test_the_stop_policy_holds_once_the_heartbeat_is_missing_for_the_timeout_and
     assert link.hold(15.6) is None
 
 
-def test_the_continue_policy_never_holds() -> None:
+def test_the_continue_policy_never_holds_and_says_when_the_fleet_is_back() -> None:
     link = FleetLink(CommsLossPolicy(CommsLoss.CONTINUE, timeout=0.5), started=0.0)
     link.on_heartbeat(1.0)
     assert link.silent_for(60.0) == pytest.approx(59.0)
     assert link.hold(60.0) is None
+    assert link.on_heartbeat(60.0) == "fleet heartbeat back after 59.0 s"  # (the goal's last status is repeated)
+    assert link.on_heartbeat(60.2) is None
 
 
 def test_a_required_heartbeat_holds_the_truck_until_the_fleet_is_heard() -> None:

@@ -38,6 +38,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "check": ("tools.check", "exit 0 when liveliness tokens are up (health checks)"),
     "demo": ("tools.demo", "the whole stack on the simulator: two goals, recorded, converted for Rerun"),
     "up": ("tools.launcher", "the whole stack on this machine (router, simulator, trucks, dispatcher)"),
+    "lab": ("tools.lab.main", "a site across network namespaces, each truck its own host; impair its Wi-Fi (root)"),
     "goal": ("tools.ops.goal", "send a truck (or 'any') to a pose"),
     "mission": ("tools.ops.mission_cmd", "run a mission (poses with dwell times) from a JSON file"),
     "cancel": ("tools.ops.cancel_cmd", "cancel a truck's goal, queue and mission"),

@@ -6,6 +6,7 @@ Examples::
     forkfleet router --listen tcp/0.0.0.0:7447
     forkfleet router --secure security                 # security/router.json5: TLS only, the fleet's ACL
     forkfleet router --secure security --listen tls/127.0.0.1:7447
+    forkfleet router --wifi --listen tcp/127.0.0.1:7447 --connect tcp/10.0.0.1:7447   # a truck's own router
 
 With ``--config`` or ``--secure`` the file's listen endpoints stand unless ``--listen`` is given.
 """
@@ -21,7 +22,7 @@ import threading
 from pathlib import Path
 from types import FrameType
 
-from services.common.zenoh_config import DEFAULT_ENDPOINT, apply_queue_defaults
+from services.common.zenoh_config import DEFAULT_ENDPOINT, WIFI_LINK, apply_queue_defaults, parse_override
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +44,14 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--config", dest="zenoh_config", metavar="FILE", help="Zenoh JSON5 configuration file")
     parser.add_argument(
         "--secure", type=Path, metavar="DIR", help="the router.json5 that `forkfleet security init` wrote in DIR"
+    )
+    parser.add_argument(
+        "--wifi",
+        action="store_true",
+        help="link settings for a truck's Wi-Fi: a dead link seen in 1 s, reconnects every 0.25-1 s",
+    )
+    parser.add_argument(
+        "--cfg", action="append", default=[], type=parse_override, metavar="KEY:JSON5", help="override (repeatable)"
     )
     return parser
 
@@ -73,6 +82,12 @@ def run(args: argparse.Namespace) -> int:
     if args.connect:
         config.insert_json5("connect/endpoints", json.dumps(args.connect))
     config.insert_json5("scouting/multicast/enabled", "false")
+    for key, value in [*(WIFI_LINK if args.wifi else ()), *args.cfg]:
+        try:
+            config.insert_json5(key, value)
+        except zenoh.ZError as error:
+            print(f"forkfleet router: --cfg {key}:{value}: {error}", file=sys.stderr)
+            return 2
     stop = threading.Event()
 
     def handler(signum: int, frame: FrameType | None) -> None:

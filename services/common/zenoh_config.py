@@ -98,6 +98,22 @@ def apply_queue_defaults(config: Any) -> None:
     config.insert_json5("transport/link/tx/queue/size/data", str(DATA_QUEUE_BATCHES))
 
 
+WIFI_LINK: tuple[tuple[str, str], ...] = (
+    ("transport/link/tx/lease", "1000"),
+    ("transport/link/tx/keep_alive", "4"),
+    ("connect/retry", "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 1.5}"),
+)
+"""A router on a link that drops out (a truck's Wi-Fi): the link is declared dead after 1 s without traffic
+(keep-alives every 250 ms, so a lost few do not kill it), and a lost connection is retried every 0.25–1 s. With
+Zenoh's defaults (a 10 s lease, retries backing off to 4 s) the fleet sees a truck go 10 s late and back up to
+4 s late; set on both ends of the link (the fleet's router and each truck's)."""
+
+
+def parse_override(text: str) -> tuple[str, str]:
+    """``KEY:JSON5`` of a ``--cfg`` flag."""
+    return _override(text)
+
+
 def _override(text: str) -> tuple[str, str]:
     key, sep, value = text.partition(":")
     if not sep or not key:

@@ -60,12 +60,15 @@ class FleetLink:
     """When the policy began holding the truck (None: not holding)."""
 
     def on_heartbeat(self, now: float) -> str | None:
-        """A heartbeat arrived; a notice when it ends a hold."""
+        """A heartbeat arrived; a notice when it ends a silence longer than the timeout (and a hold)."""
+        silent = None if self.heard is None else now - self.heard
         self.heard = now
-        if self.held_since is None:
-            return None
-        held, self.held_since = now - self.held_since, None
-        return f"fleet heartbeat back: driving on after {held:.1f} s held"
+        if self.held_since is not None:
+            held, self.held_since = now - self.held_since, None
+            return f"fleet heartbeat back: driving on after {held:.1f} s held"
+        if silent is not None and silent > self.policy.timeout:
+            return f"fleet heartbeat back after {silent:.1f} s"
+        return None
 
     def silent_for(self, now: float) -> float | None:
         """Seconds since the fleet was last heard; None while the dead-man is not armed."""

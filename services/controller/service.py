@@ -99,6 +99,8 @@ class ControllerService:
         self.odometry: tuple[float, float, int] | None = None
         """The PLC's last wheel speed and steering angle, and when they came (the robust mode's pose filter)."""
         self.fleet_link = FleetLink(config.comms_loss, started=clock())
+        self.last_status: GoalStatus | None = None
+        """The last goal status published: repeated when the fleet is heard again after a silence."""
         self._lock = threading.Lock()
 
     def run(self) -> None:
@@ -204,6 +206,10 @@ class ControllerService:
             if back is not None:
                 log.warning("%s: %s", self.config.vehicle, back)
                 self.notice = back
+                # What the fleet may have missed meanwhile: the goal's last status, said again.
+                if self.last_status is not None:
+                    self.runtime.publish(GOAL_STATUS, self.last_status)
+                    self.runtime.health.count("statuses_repeated")
 
     def _until_due(self) -> float:
         """Seconds to the next watch: the moment the last pose goes stale, at most ``WATCH_PERIOD``."""
@@ -345,3 +351,4 @@ class ControllerService:
         for status in statuses:
             log.info("%s: goal %s %s %s", self.config.vehicle, status.goal_id, status.state, status.reason)
             self.runtime.publish(GOAL_STATUS, status)
+            self.last_status = status

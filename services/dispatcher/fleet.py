@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 from pydantic import ValidationError
 
-from schemas import Goal, Mission, VehicleStatus
+from schemas import Goal, Mission, VehicleStatus, now_ns
 
 ONBOARD = ("localisation", "controller", "plc")
 TERMINAL = ("succeeded", "aborted", "canceled")
@@ -66,6 +66,9 @@ class VehicleInfo:
     estop_holds: list[str] = field(default_factory=list)
     queue: deque[Goal] = field(default_factory=deque)
     mission: MissionRun | None = None
+    since: int | None = None
+    """When the truck last came online or went offline (the dispatcher's wall clock, ns)."""
+    offline_reason: str = ""
 
     @property
     def online(self) -> bool:
@@ -92,6 +95,9 @@ class VehicleInfo:
             queued=len(self.queue),
             mission_id=self.mission.mission.mission_id if self.mission else None,
             idle=self.idle,
+            online=self.online,
+            since=self.since,
+            offline_reason="" if self.online else self.offline_reason,
         )
 
 
@@ -118,6 +124,9 @@ class FleetState:
             return None
         was = info.online
         (info.services.add if alive else info.services.discard)(service)
+        if was != info.online:
+            info.since = now_ns()
+            info.offline_reason = "" if info.online else f"{service} lost"
         return was and not info.online
 
     def nearest_idle(self, x: float, y: float, exclude: set[str] | None = None) -> str | None:

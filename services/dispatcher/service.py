@@ -163,7 +163,7 @@ class DispatcherService:
                 info.last_fault = f"goal {message.goal_id} {message.state}: {message.reason}"
             run = info.mission
             if run is not None and message.goal_id == run.goal_id() and message.state in TERMINAL:
-                if message.state == "succeeded":
+                if message.state == "succeeded" and run.dwell_until is None:  # (a repeated status: once)
                     run.dwell_until = self.clock() + run.mission.steps[run.step].dwell
                 else:
                     log.warning("mission %s failed at step %d: %s", run.mission.mission_id, run.step, message.reason)
@@ -345,7 +345,7 @@ class DispatcherService:
     def handle_status(self, payload: bytes, waited: float = 0.0) -> bytes:
         now = self.clock()
         with self._lock:
-            vehicles = [info.status(now) for _, info in sorted(self.fleet.vehicles.items()) if info.services]
+            vehicles = [info.status(now) for _, info in sorted(self.fleet.vehicles.items())]
         return FleetStatus(stamp=now_ns(), vehicles=vehicles).to_json()
 
     # -- periodic work ---------------------------------------------------------------------------------------
@@ -372,25 +372,15 @@ class DispatcherService:
         self.estops.repeat(now)
 
     def _offline(self, vehicle: str, service: str) -> None:
-        """A truck lost an onboard service: its goal fails; a mission moves to the nearest idle truck."""
+        """A truck lost an onboard service (or its link): marked offline, its queue dropped, a mission that may be
+        reassigned handed to the nearest idle truck. Its goal is left as the truck last said: a truck behind a
+        rack may still be driving it, and only the truck may say how it ended (its controller repeats the goal's
+        last status when it hears the fleet again)."""
         with self._lock:
             info = self.fleet.get(vehicle)
-            goal_id, state = info.goal_id, info.goal_state
             run, info.mission = info.mission, None
             info.queue.clear()
             info.last_fault = f"offline: {service} lost"
-        if goal_id is not None and state in ("accepted", "active"):
-            status = GoalStatus(
-                stamp=now_ns(),
-                vehicle=vehicle,
-                goal_id=goal_id,
-                state="aborted",
-                reason=f"vehicle offline: {service} lost",
-                ended_at=now_ns(),
-            )
-            self.runtime.publish(GOAL_STATUS, status, vehicle=vehicle)
-            with self._lock:
-                info.goal_state = "aborted"
         if run is not None and run.mission.reassign:
             step = run.mission.steps[run.step]
             with self._lock:

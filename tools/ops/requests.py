@@ -15,6 +15,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -22,6 +23,7 @@ from pydantic import ValidationError
 from schemas import DispatchReply, DispatchRequest, FleetStatus, Mission, now_ns
 from schemas.keys import DISPATCH_MISSION, DISPATCH_REQUEST, DISPATCH_STATUS
 from services.common.numeric import wrap_angle
+from tools.args import positive_float
 from tools.ops.client import Bus, OperatorError, add_arguments, fail
 from tools.ops.goal import target
 
@@ -108,7 +110,10 @@ def run_mission(args: argparse.Namespace) -> int:
 
 def status_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(prog="forkfleet status")
-    parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--json", action="store_true", help="the dispatcher's FleetStatus as JSON (one line with --watch)"
+    )
+    parser.add_argument("--watch", type=positive_float, metavar="S", help="ask again every S seconds until interrupted")
     add_arguments(parser)
     return parser
 
@@ -116,13 +121,29 @@ def status_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Arg
 def run_status(args: argparse.Namespace) -> int:
     try:
         with Bus(args) as bus:
-            fleet = bus.query(DISPATCH_STATUS, None, FleetStatus)
+            if args.watch is None:
+                return _show(bus.query(DISPATCH_STATUS, None, FleetStatus), args.json)
+            while True:  # until Ctrl-C; a dispatcher that does not answer is said, and asked again
+                try:
+                    _show(bus.query(DISPATCH_STATUS, None, FleetStatus), args.json, compact=True)
+                except OperatorError as error:
+                    print(f"{time.strftime('%H:%M:%S')} forkfleet status: {error}", flush=True)
+                time.sleep(args.watch)
     except OperatorError as error:
         return fail("status", error)
-    if args.json:
-        print(fleet.model_dump_json(indent=2))
+    except KeyboardInterrupt:
         return 0
-    rows = [("vehicle", "services", "pose (x, y, θ°)", "mode", "goal", "error (m, °)", "last fault")]
+
+
+def _since(stamp: int | None) -> str:
+    return "" if stamp is None else " since " + time.strftime("%H:%M:%S", time.localtime(stamp / 1e9))
+
+
+def _show(fleet: FleetStatus, as_json: bool, compact: bool = False) -> int:
+    if as_json:
+        print(fleet.model_dump_json() if compact else fleet.model_dump_json(indent=2), flush=True)
+        return 0
+    rows = [("vehicle", "link", "services", "pose (x, y, θ°)", "mode", "goal", "error (m, °)", "last fault")]
     for v in fleet.vehicles:
         pose = "—" if v.pose is None else f"{v.pose[0]:.2f}, {v.pose[1]:.2f}, {math.degrees(v.pose[2]):.1f}"
         err = (
@@ -131,10 +152,12 @@ def run_status(args: argparse.Namespace) -> int:
             else (f"{v.error_position:.3f}, {math.degrees(v.error_heading or 0.0):+.2f}")
         )
         goal = "—" if v.goal_id is None else f"{v.goal_id} {v.goal_state}" + (f" +{v.queued}" if v.queued else "")
-        rows.append((v.vehicle, ",".join(v.services), pose, v.mode or "—", goal, err, v.last_fault or "—"))
+        link = ("online" if v.online else f"OFFLINE ({v.offline_reason})") + _since(v.since)
+        rows.append((v.vehicle, link, ",".join(v.services) or "—", pose, v.mode or "—", goal, err, v.last_fault or "—"))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for row in rows:
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
     if not fleet.vehicles:
         print("(no trucks known to the dispatcher)")
+    sys.stdout.flush()
     return 0

@@ -1,0 +1,141 @@
+"""The fleet across hosts: real network namespaces, a router per truck, the truck links cut like a Wi-Fi dropout.
+
+Two trucks in their own namespaces (each: router, simulator, localisation, controller, plc, black-box recorder)
+and a fleet server (router, dispatcher, recorder). forklift-1 runs the default comms-loss policy (stop after 1 s
+without the fleet heartbeat), forklift-2 the ``continue`` policy. Both links are cut mid-goal for 8 s, then
+healed. Root only (skipped otherwise, with the reason).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+
+from tools.lab.netlab import NetLab, missing
+from tools.lab.topology import Topology
+
+WHY = missing()
+pytestmark = pytest.mark.skipif(WHY is not None, reason=WHY or "")
+TIMEOUT = 1.0
+"""The comms-loss timeout both trucks run with (the default)."""
+CUT = 8.0
+
+
+@dataclass
+class View:
+    """One answer of the dispatcher's status, as the fleet server's operator saw it."""
+
+    stamp: int
+    vehicles: dict[str, dict[str, Any]]
+
+
+def views(path: Path) -> list[View]:
+    out = []
+    for line in path.read_text().splitlines():
+        if line.startswith("{"):
+            data = json.loads(line)
+            out.append(View(data["stamp"], {v["vehicle"]: v for v in data["vehicles"]}))
+    return out
+
+
+def messages(folder: Path, suffix: str) -> list[tuple[int, dict[str, Any]]]:
+    """(log time, payload) of every message on a key ending in ``suffix`` in a folder's MCAP files."""
+    out = []
+    for path in sorted(folder.glob("*.mcap")):
+        with path.open("rb") as stream:
+            for _, channel, message in make_reader(stream).iter_messages():
+                if channel.topic.endswith(suffix):
+                    out.append((message.log_time, json.loads(message.data)))
+    return sorted(out, key=lambda item: item[0])
+
+
+def wait_for(predicate: Any, timeout: float, what: str) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def lab(tmp_path: Path) -> Iterator[NetLab]:
+    (tmp_path / "continue.json").write_text(json.dumps({"comms_loss": {"policy": "continue"}}))
+    topology = Topology(("forklift-1", "forklift-2"), tag="fft")
+    with NetLab(topology, tmp_path, truck_settings={"forklift-2": tmp_path / "continue.json"}) as lab:
+        lab.start()
+        lab.spawn(topology.fleet, "observer", ["status", "--watch", "0.1", "--json"])
+        yield lab
+
+
+def test_a_partition_mid_goal_under_each_comms_loss_policy(lab: NetLab) -> None:
+    fleet = lab.topology.fleet
+    observed = lab.workdir / "logs" / "fleet-observer.log"
+
+    def online() -> bool:
+        last = views(observed)[-1:] if observed.exists() else []
+        return bool(last) and all(
+            v in last[0].vehicles and last[0].vehicles[v]["online"] and last[0].vehicles[v]["pose"] is not None
+            for v in lab.topology.trucks
+        )
+
+    wait_for(online, 60, "both trucks online with a pose at the fleet server")
+    for vehicle, pose in (("forklift-1", "--pose=8,0,0"), ("forklift-2", "--pose=3,3,0")):
+        sent = lab.cli(fleet, ["goal", vehicle, pose, "--id", f"cut-{vehicle}", "--controller", "robust"])
+        assert sent.returncode == 0, sent.stdout + sent.stderr
+    time.sleep(3.0)
+    cut_at = time.time_ns()
+    for vehicle in lab.topology.trucks:
+        lab.cut(vehicle)
+    time.sleep(CUT)
+    healed_at = time.time_ns()
+    for vehicle in lab.topology.trucks:
+        lab.heal(vehicle)
+
+    def final(vehicle: str) -> str | None:
+        last = views(observed)[-1].vehicles.get(vehicle, {})
+        state = last.get("goal_state")
+        return state if last.get("goal_id") == f"cut-{vehicle}" and state in ("succeeded", "aborted") else None
+
+    wait_for(lambda: final("forklift-1") and final("forklift-2"), 40, "both goals to end at the fleet server")
+    assert final("forklift-1") == "succeeded" and final("forklift-2") == "succeeded"
+    assert not lab.dead(), lab.dead()
+    lab.close()  # the recorders finish their files
+
+    seen = views(observed)
+    for vehicle in lab.topology.trucks:
+        gone = next(v.stamp for v in seen if v.stamp > cut_at and not v.vehicles[vehicle]["online"])
+        back = next(v.stamp for v in seen if v.stamp > healed_at and v.vehicles[vehicle]["online"])
+        print(f"{vehicle}: offline seen {(gone - cut_at) / 1e9:.2f} s after the cut, "
+              f"back {(back - healed_at) / 1e9:.2f} s after healing")  # fmt: skip
+        assert (gone - cut_at) / 1e9 <= 2.0, f"{vehicle}: offline seen only {(gone - cut_at) / 1e9:.2f} s after"
+        assert (back - healed_at) / 1e9 <= 2.0, f"{vehicle}: back only {(back - healed_at) / 1e9:.2f} s after"
+        during = [v.vehicles[vehicle] for v in seen if cut_at + 2e9 < v.stamp < healed_at]
+        assert during and all(not v["online"] and v["offline_reason"] for v in during)
+
+    # forklift-1 (stop): the setpoint at its PLC is zero within the timeout + 300 ms and stays zero until healing.
+    feedback = messages(lab.recordings("forklift-1"), "/feedback")
+    moving_at_cut = [f for t, f in feedback if cut_at - 0.5e9 < t < cut_at]
+    assert moving_at_cut and all(abs(f["v_setpoint"]) > 0.3 for f in moving_at_cut), "it was driving at the cut"
+    zero = next(t for t, f in feedback if t > cut_at and f["v_setpoint"] == 0.0)
+    print(f"forklift-1: zero setpoint {(zero - cut_at) / 1e9:.2f} s after the cut (timeout {TIMEOUT} s)")
+    assert (zero - cut_at) / 1e9 <= TIMEOUT + 0.3
+    assert all(f["v_setpoint"] == 0.0 for t, f in feedback if zero <= t < healed_at), "it moved during the cut"
+
+    # forklift-2 (continue): its goal ended during the cut, on board; the fleet recorded it after healing.
+    onboard = [
+        (t, s) for t, s in messages(lab.recordings("forklift-2"), "/goal/status") if s["goal_id"] == "cut-forklift-2"
+    ]
+    ended = next(t for t, s in onboard if s["state"] == "succeeded")
+    assert cut_at < ended < healed_at, "forklift-2 finished its goal during the cut"
+    at_fleet = [
+        (t, s) for t, s in messages(lab.recordings("fleet"), "/goal/status") if s["goal_id"] == "cut-forklift-2"
+    ]
+    assert any(s["state"] == "succeeded" and t > healed_at for t, s in at_fleet), "the fleet learnt it on healing"

@@ -1,0 +1,180 @@
+"""The network lab, run: namespaces built from a ``Topology``, a site's processes started in them, and the
+truck links impaired on request. Root only.
+
+The fleet server's namespace runs its router, the dispatcher and the fleet recorder. Each truck's namespace runs
+what its onboard computer would: its own router (connected to the fleet's, with the Wi-Fi link settings), the
+simulator of that one truck (its NAV200 and PLC emulators on the truck's loopback, as its serial ports would
+be), localisation, controller, plc and an onboard recorder of the truck's own topics (the black box). Nothing
+onboard depends on the truck's link: cut it and the loop goes on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+
+from tools.lab.topology import ZENOH_PORT, Node, Topology
+
+LOCAL_ROUTER = f"tcp/127.0.0.1:{ZENOH_PORT}"
+"""Every namespace's own router, on its own loopback."""
+SIM_PORT = 4000
+ROOT = Path(__file__).resolve().parents[2]
+"""The checkout the lab's processes run from (``python -m tools.cli`` in it)."""
+NEEDED = ("ip", "iptables", "tc")
+
+
+class LabError(RuntimeError):
+    """The lab cannot be built or a command in it failed (the message says which and why)."""
+
+
+def missing() -> str | None:
+    """Why a lab cannot run on this machine (not root, a tool missing), or None."""
+    if os.geteuid() != 0:
+        return "the network lab needs root (network namespaces, iptables, tc)"
+    absent = [tool for tool in NEEDED if shutil.which(tool) is None]
+    return f"the network lab needs {', '.join(absent)} (Debian: iproute2, iptables)" if absent else None
+
+
+def run_commands(commands: list[list[str]], tolerate: bool = False) -> None:
+    """Run each command; the first failure raises ``LabError`` with its stderr (unless ``tolerate``)."""
+    for command in commands:
+        done = subprocess.run(command, capture_output=True, text=True, check=False)
+        if done.returncode != 0 and not tolerate:
+            raise LabError(f"{' '.join(command)}: {done.stderr.strip() or f'exit {done.returncode}'}")
+
+
+@dataclass
+class NetLab:
+    topology: Topology
+    workdir: Path
+    controller_settings: Path | None = None
+    """A controller settings file for every truck (the comms-loss policy, gains) ..."""
+    truck_settings: dict[str, Path] = field(default_factory=dict)
+    """... or for one truck."""
+    starts: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    """Where a truck's simulator starts it (x, y, θ); default (0, 3 (i − 1), 0) for truck i."""
+    processes: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
+
+    def __enter__(self) -> NetLab:
+        if (why := missing()) is not None:
+            raise LabError(why)
+        self.remove_stale()
+        (self.workdir / "logs").mkdir(parents=True, exist_ok=True)
+        try:
+            run_commands(self.topology.setup())
+        except LabError:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
+
+    def remove_stale(self) -> None:
+        """Namespaces of an earlier lab with this tag (one that was killed before it could clean up)."""
+        run_commands(self.topology.teardown(), tolerate=True)
+
+    def close(self) -> None:
+        """Stop every process (SIGTERM, then SIGKILL after 5 s) and remove the namespaces."""
+        for proc in self.processes.values():
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        for proc in self.processes.values():
+            try:
+                proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        self.processes.clear()
+        run_commands(self.topology.teardown(), tolerate=True)
+
+    # -- processes -------------------------------------------------------------------------------------------
+    def command(self, node: Node, args: list[str]) -> list[str]:
+        """``forkfleet ARGS`` as run in ``node``'s namespace."""
+        return ["ip", "netns", "exec", node.netns, sys.executable, "-m", "tools.cli", *args]
+
+    def spawn(self, node: Node, name: str, args: list[str]) -> subprocess.Popen[bytes]:
+        """Start ``forkfleet ARGS`` in ``node``'s namespace as ``<node>/<name>``, logging to ``logs/``."""
+        key = f"{node.name}/{name}"
+        log = (self.workdir / "logs" / f"{node.name}-{name}.log").open("ab")
+        proc = subprocess.Popen(
+            self.command(node, args), stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT
+        )
+        log.close()
+        self.processes[key] = proc
+        return proc
+
+    def cli(self, node: Node, args: list[str], timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
+        """Run ``forkfleet ARGS`` in ``node``'s namespace and wait for it (an operator at that node)."""
+        return subprocess.run(
+            self.command(node, args), capture_output=True, text=True, timeout=timeout, check=False, cwd=ROOT
+        )
+
+    def signal(self, key: str, sig: int) -> None:
+        """Signal one process (``fleet/dispatcher``, ``forklift-1/router``, …)."""
+        os.killpg(self.processes[key].pid, sig)
+
+    def start_fleet(self, record: bool = True) -> None:
+        fleet = self.topology.fleet
+        self.spawn(fleet, "router", ["router", "--wifi", "--listen", fleet.router, "--listen", LOCAL_ROUTER])
+        self.spawn(fleet, "dispatcher", ["dispatcher", "--connect", LOCAL_ROUTER])
+        if record:
+            self.spawn(fleet, "recorder", ["record", "--out", str(self.recordings("fleet")), "--connect", LOCAL_ROUTER])
+
+    def start_truck(self, vehicle: str) -> None:
+        truck, fleet = self.topology.truck(vehicle), self.topology.fleet
+        connect = ["--connect", LOCAL_ROUTER]
+        self.spawn(truck, "router", ["router", "--wifi", "--listen", LOCAL_ROUTER, "--connect", fleet.router])
+        start = self.starts.get(vehicle, (0.0, 3.0 * self.topology.trucks.index(vehicle), 0.0))
+        scenario = self.workdir / f"{vehicle}-scenario.json"
+        scenario.write_text(json.dumps({"vehicles": [{"vehicle": vehicle, "start": list(start)}]}))
+        sim = ["sim", "serve", "--names", vehicle, "--scenario", str(scenario), "--host", "127.0.0.1",
+               "--base-port", str(SIM_PORT), *connect]  # fmt: skip
+        self.spawn(truck, "sim", sim)
+        ports = {"nav": f"socket://127.0.0.1:{SIM_PORT}", "plc": f"socket://127.0.0.1:{SIM_PORT + 1}"}
+        localisation = ["localisation", "--vehicle", vehicle, "--port", ports["nav"], "--speed-input", *connect]
+        self.spawn(truck, "localisation", localisation)
+        chosen = self.truck_settings.get(vehicle, self.controller_settings)
+        settings = ["--settings", str(chosen)] if chosen else []
+        self.spawn(truck, "controller", ["controller", "--vehicle", vehicle, *settings, *connect])
+        self.spawn(truck, "plc", ["plc", "--vehicle", vehicle, "--port", ports["plc"], *connect])
+        black_box = ["record", "--out", str(self.recordings(vehicle)), "--keys", f"{vehicle}/**", *connect]
+        self.spawn(truck, "recorder", black_box)
+
+    def start(self) -> None:
+        """The whole site: the fleet server, then every truck."""
+        self.start_fleet()
+        for vehicle in self.topology.trucks:
+            self.start_truck(vehicle)
+
+    def recordings(self, node: str) -> Path:
+        return self.workdir / "recordings" / node
+
+    def dead(self) -> list[str]:
+        """Processes that have exited (with their exit codes)."""
+        return [f"{key} (exit {proc.returncode})" for key, proc in self.processes.items() if proc.poll() is not None]
+
+    # -- impairments -----------------------------------------------------------------------------------------
+    def cut(self, vehicle: str) -> None:
+        run_commands(self.topology.cut(vehicle))
+
+    def heal(self, vehicle: str) -> None:
+        run_commands(self.topology.heal(vehicle))
+        run_commands(self.topology.unlimit(vehicle), tolerate=True)
+
+    def loss(self, vehicle: str, share: float) -> None:
+        run_commands(self.topology.loss(vehicle, share))
+
+    def rate(self, vehicle: str, kbit: float) -> None:
+        run_commands(self.topology.rate(vehicle, kbit))
