@@ -228,11 +228,16 @@ class DispatcherService:
         if left <= 0.05:
             return self._refuse("stale_request", f"goal {goal.goal_id} is out of time before it could be sent")
         key = GOAL.key(goal.vehicle, root=self.runtime.root)
-        answer = self._query(key, goal.to_json(), GoalReply, min(FORWARD_TIMEOUT, left))
+        # The truck may act on it only while this dispatcher still waits for the answer: a goal held up on the
+        # way (a Wi-Fi dropout shorter than the link's lease) and delivered after the operator was told it failed
+        # is refused by the controller as too old.
+        wait = min(FORWARD_TIMEOUT, left)
+        goal = goal.model_copy(update={"max_age": goal.max_age - left + wait})
+        answer = self._query(key, goal.to_json(), GoalReply, wait)
         if answer is None:
             return self._refuse(
                 "controller_silent",
-                f"controller of {goal.vehicle} did not answer within {min(FORWARD_TIMEOUT, left):.1f} s",
+                f"controller of {goal.vehicle} did not answer within {wait:.1f} s (it will not act on it later)",
                 vehicle=goal.vehicle,
                 goal_id=goal.goal_id,
             )

@@ -1,0 +1,74 @@
+"""The dispatcher and a truck it cannot always reach: a stand-in truck (its liveliness tokens and goal queryable
+in a test session) and the real dispatcher process on a real router."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from schemas import DispatchReply, FleetHeartbeat, FleetStatus, Goal, GoalReply, decode, now_ns
+from services.dispatcher.service import FORWARD_TIMEOUT
+from tests.conftest import Process, wait_for
+
+TRUCK = "forklift-1"
+
+
+def test_a_goal_forwarded_to_a_truck_expires_when_the_dispatcher_stops_waiting(
+    router: str, spawn: Callable[..., Process], zsession: Any
+) -> None:
+    received: list[Goal] = []
+    held: list[Any] = []
+    answer = threading.Event()  # the stand-in answers only when told: first it is "behind a rack"
+
+    def on_goal(query: Any) -> None:
+        goal = decode(Goal, query.payload.to_bytes())
+        received.append(goal)
+        if answer.is_set():
+            query.reply(query.key_expr, GoalReply(stamp=now_ns(), goal_id=goal.goal_id, accepted=True).to_json())
+        else:
+            held.append(query)  # unanswered, and kept: the dispatcher waits for its timeout
+
+    tokens = [
+        zsession.liveliness().declare_token(f"fleet/{TRUCK}/alive/{s}") for s in ("localisation", "controller", "plc")
+    ]
+    queryable = zsession.declare_queryable(f"fleet/{TRUCK}/goal", on_goal)
+    beats: list[int] = []
+
+    def on_beat(sample: Any) -> None:
+        beats.append(decode(FleetHeartbeat, sample.payload.to_bytes()).seq)
+
+    heartbeat = zsession.declare_subscriber("fleet/_/heartbeat", on_beat)
+    spawn("dispatcher", "--connect", router)
+
+    def status() -> FleetStatus | None:
+        replies = [r for r in zsession.get("fleet/_/dispatcher/status", timeout=2.0) if r.ok is not None]
+        return decode(FleetStatus, replies[0].ok.payload.to_bytes()) if replies else None
+
+    wait_for(
+        lambda: (s := status()) is not None and any(v.vehicle == TRUCK and v.online for v in s.vehicles), 20, "online"
+    )
+    goal = Goal(stamp=now_ns(), goal_id="late-1", vehicle=TRUCK, x=1.0, y=0.0, theta=0.0, max_age=30.0)
+    replies = [r for r in zsession.get("fleet/_/dispatcher/goal", payload=goal.to_json(), timeout=10.0) if r.ok]
+    refused = decode(DispatchReply, replies[0].ok.payload.to_bytes())
+    assert not refused.accepted and "will not act on it later" in refused.reason, refused
+    # What reached the truck may be acted on only while the dispatcher waited: its age allowance ends then.
+    forwarded = received[0]
+    assert forwarded.stamp == goal.stamp and forwarded.max_age <= FORWARD_TIMEOUT + 0.5, forwarded
+    answer.set()
+    goal = goal.model_copy(update={"goal_id": "late-2", "stamp": now_ns()})
+    replies = [r for r in zsession.get("fleet/_/dispatcher/goal", payload=goal.to_json(), timeout=10.0) if r.ok]
+    assert decode(DispatchReply, replies[0].ok.payload.to_bytes()).accepted
+
+    # The truck drops off: marked offline with the reason and the time, its goal left as the truck last said.
+    before = now_ns()
+    tokens[2].undeclare()
+    wait_for(lambda: (s := status()) is not None and not s.vehicles[0].online, 10, "offline")
+    view = status()
+    assert view is not None
+    truck = view.vehicles[0]
+    assert truck.offline_reason == "plc lost" and truck.since is not None and truck.since >= before, truck
+    assert truck.goal_id == "late-2" and truck.goal_state == "accepted", "nobody decides the truck's goal for it"
+    assert len(set(beats)) >= 5 and beats == sorted(beats), "the dispatcher beats the fleet heartbeat"
+    queryable.undeclare()
+    heartbeat.undeclare()
