@@ -94,6 +94,9 @@ class VehicleStatus(Message):
     services: list[Name] = Field(default_factory=list, max_length=16)
     pose: list[float] | None = Field(default=None, min_length=3, max_length=3)
     pose_age: float | None = Field(default=None, ge=0.0)
+    """s since the last pose arrived at the dispatcher (its clock) ..."""
+    pose_stamp: Stamp | None = None
+    """... and the pose's own stamp: behind a slow link a pose arrives late, and only its stamp says how late."""
     mode: Reason = ""
     goal_id: GoalId | None = None
     goal_state: GoalState | None = None

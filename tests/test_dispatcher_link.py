@@ -7,7 +7,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from schemas import DispatchReply, FleetHeartbeat, FleetStatus, Goal, GoalReply, decode, now_ns
+from schemas import DispatchReply, FleetHeartbeat, FleetStatus, Goal, GoalReply, Pose2D, decode, now_ns
 from services.dispatcher.service import FORWARD_TIMEOUT
 from tests.conftest import Process, wait_for
 
@@ -59,6 +59,14 @@ def test_a_goal_forwarded_to_a_truck_expires_when_the_dispatcher_stops_waiting(
     goal = goal.model_copy(update={"goal_id": "late-2", "stamp": now_ns()})
     replies = [r for r in zsession.get("fleet/_/dispatcher/goal", payload=goal.to_json(), timeout=10.0) if r.ok]
     assert decode(DispatchReply, replies[0].ok.payload.to_bytes()).accepted
+
+    # A pose that took 5 s to arrive (a slow link): the fleet's view says how old it is by its stamp.
+    late = now_ns() - 5_000_000_000
+    pose = Pose2D(stamp=late, x=1.0, y=2.0, theta=0.0, quality=90, reflectors=5, source="nav200")
+    zsession.put(f"fleet/{TRUCK}/pose", pose.to_json())
+    wait_for(lambda: (s := status()) is not None and s.vehicles[0].pose_stamp == late, 10, "the late pose")
+    view = status()
+    assert view is not None and view.vehicles[0].pose_age is not None and view.vehicles[0].pose_age < 2.0
 
     # The truck drops off: marked offline with the reason and the time, its goal left as the truck last said.
     before = now_ns()

@@ -57,6 +57,8 @@ class VehicleInfo:
     services: set[str] = field(default_factory=set)
     pose: tuple[float, float, float] | None = None
     pose_time: float = -math.inf
+    pose_stamp: int | None = None
+    """The last pose's own stamp (the truck's clock): how old the fleet's view is, behind a slow link."""
     mode: str = ""
     goal_id: str | None = None
     goal_state: str | None = None
@@ -85,6 +87,7 @@ class VehicleInfo:
             services=sorted(self.services),
             pose=list(self.pose) if self.pose else None,
             pose_age=None if self.pose is None else max(0.0, now - self.pose_time),
+            pose_stamp=self.pose_stamp,
             mode=self.mode,
             goal_id=self.goal_id,
             goal_state=self.goal_state,

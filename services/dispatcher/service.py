@@ -131,6 +131,7 @@ class DispatcherService:
         with self._lock:
             if (info := self._vehicle(key)) is not None:
                 info.pose, info.pose_time = (message.x, message.y, message.theta), self.clock()
+                info.pose_stamp = message.stamp
 
     def on_state(self, message: Message, key: str) -> None:
         assert isinstance(message, ControllerState)

@@ -146,6 +146,8 @@ def _show(fleet: FleetStatus, as_json: bool, compact: bool = False) -> int:
     rows = [("vehicle", "link", "services", "pose (x, y, θ°)", "mode", "goal", "error (m, °)", "last fault")]
     for v in fleet.vehicles:
         pose = "—" if v.pose is None else f"{v.pose[0]:.2f}, {v.pose[1]:.2f}, {math.degrees(v.pose[2]):.1f}"
+        if v.pose_stamp is not None and (late := (now_ns() - v.pose_stamp) / 1e9) > 1.0:
+            pose += f" ({late:.0f} s old)"
         err = (
             "—"
             if v.error_position is None

@@ -1,0 +1,126 @@
+"""``forkfleet bench lab``: does the onboard loop notice the Wi-Fi? One truck in the network lab (root), driving
+goals back and forth, its link undisturbed, then cut, then losing 20 % of its packets; the pose → command time
+of its controller in each phase, from the truck's own black box (the onboard recorder's receive times of a pose
+and of the command that answers it, tied by ``pose_stamp``), against the undisturbed phase of the same run.
+
+The truck runs the ``continue`` comms-loss policy, so it drives through every phase (under ``stop`` it would
+hold during the cut, and a standing truck's loop is not the one to compare).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from mcap.reader import make_reader
+
+from tools.bench.report import BenchReport, Figure
+from tools.bench.setpoints import percentile
+from tools.lab.netlab import NetLab, missing
+from tools.lab.topology import Topology
+
+TRUCK = "forklift-1"
+PHASES = ("undisturbed", "cut", "loss 20 %")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--lab-phase", type=float, default=20.0, metavar="S", help="s per phase (default 20)")
+
+
+def run(args: argparse.Namespace) -> BenchReport:
+    report = BenchReport("lab")
+    if (why := missing()) is not None:
+        for phase in PHASES[1:]:
+            report.figures[f"onboard_p99_{_name(phase)}"] = Figure(None, "ms", why=why)
+        return report
+    with tempfile.TemporaryDirectory() as tmp:
+        latencies = _measure(Path(tmp), args.lab_phase)
+    if empty := [phase for phase in PHASES if not latencies[phase]]:
+        for phase in PHASES[1:]:
+            report.figures[f"onboard_p99_{_name(phase)}"] = Figure(
+                None, "ms", why=f"no pose answered in the black box during: {', '.join(empty)}"
+            )
+        return report
+    base = latencies["undisturbed"]
+    for phase in PHASES:
+        values = latencies[phase]
+        report.notes.append(
+            f"{phase}: {len(values)} poses answered, p50 {percentile(values, 50):.2f} ms, "
+            f"p99 {percentile(values, 99):.2f} ms"
+        )
+    for phase in PHASES[1:]:
+        report.figures[f"onboard_p99_{_name(phase)}"] = Figure(
+            percentile(latencies[phase], 99),
+            "ms",
+            baseline="undisturbed p99, same run",
+            baseline_value=percentile(base, 99),
+            target="ratio <= 1.1",
+            met=percentile(latencies[phase], 99) <= 1.1 * percentile(base, 99),
+        )
+    report.notes.append(
+        "pose → command on the truck: the black box's receive time of the command minus that of its pose; "
+        f"{args.lab_phase:g} s per phase, the truck driving 5 m goals back and forth (continue policy)"
+    )
+    return report
+
+
+def _name(phase: str) -> str:
+    return phase.split(maxsplit=1)[0]
+
+
+def _measure(workdir: Path, seconds: float) -> dict[str, list[float]]:
+    settings = workdir / "continue.json"
+    settings.write_text(json.dumps({"comms_loss": {"policy": "continue"}}))
+    topology = Topology((TRUCK,), tag="ffbench")
+    windows: dict[str, tuple[int, int]] = {}
+    with NetLab(topology, workdir, controller_settings=settings) as lab:
+        lab.start()
+        _wait_online(lab)
+        impair = {"undisturbed": lambda: None, "cut": lambda: lab.cut(TRUCK), "loss 20 %": lambda: lab.loss(TRUCK, 0.2)}
+        for i, phase in enumerate(PHASES):
+            # A goal sent while the link still carries it; the truck drives it through the phase.
+            lab.heal(TRUCK)
+            lab.cli(topology.fleet, ["goal", TRUCK, f"--pose={5.0 if i % 2 == 0 else 0.0},0,0", "--id", f"b-{i}"])
+            time.sleep(1.0)
+            impair[phase]()
+            begin = time.time_ns()
+            time.sleep(seconds)
+            windows[phase] = (begin, time.time_ns())
+        lab.heal(TRUCK)
+    return _latencies(lab.recordings(TRUCK), windows)
+
+
+def _wait_online(lab: NetLab, timeout: float = 60.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        done = lab.cli(lab.topology.fleet, ["status", "--json"], timeout=10.0)
+        if done.returncode == 0 and any(v["online"] and v["pose"] for v in json.loads(done.stdout)["vehicles"]):
+            return
+        time.sleep(0.5)
+    raise RuntimeError(f"the lab's truck did not come online within {timeout:.0f} s: {lab.dead()}")
+
+
+def _latencies(folder: Path, windows: dict[str, tuple[int, int]]) -> dict[str, list[float]]:
+    poses: dict[int, int] = {}
+    commands: list[tuple[int, int]] = []
+    for path in sorted(folder.glob("*.mcap")):
+        with path.open("rb") as stream:
+            for _, channel, message in make_reader(stream).iter_messages():
+                payload: dict[str, Any] = json.loads(message.data)
+                if channel.topic.endswith("/pose"):
+                    poses[payload["stamp"]] = message.log_time
+                elif channel.topic.endswith("/cmd"):
+                    commands.append((payload["pose_stamp"], message.log_time))
+    out: dict[str, list[float]] = {phase: [] for phase in windows}
+    for pose_stamp, at in commands:
+        seen = poses.get(pose_stamp)
+        if seen is None:
+            continue
+        for phase, (begin, end) in windows.items():
+            if begin <= seen < end:
+                out[phase].append((at - seen) / 1e6)
+    return out
