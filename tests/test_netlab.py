@@ -110,13 +110,19 @@ def test_a_partition_mid_goal_under_each_comms_loss_policy(lab: NetLab) -> None:
     lab.close()  # the recorders finish their files
 
     seen = views(observed)
+    unanswered = [line for line in observed.read_text().splitlines() if not line.startswith("{")]
+    print(f"operator's status queries: {len(seen)} answered, {len(unanswered)} unanswered within 3 s")
     for vehicle in lab.topology.trucks:
-        gone = next(v.stamp for v in seen if v.stamp > cut_at and not v.vehicles[vehicle]["online"])
-        back = next(v.stamp for v in seen if v.stamp > healed_at and v.vehicles[vehicle]["online"])
+        # When the dispatcher marked the truck offline and online again (its own clock, the ``since`` of the
+        # views that followed: an operator's view may come later than the dispatcher's own).
+        gone = next(
+            v.vehicles[vehicle]["since"] for v in seen if v.stamp > cut_at and not v.vehicles[vehicle]["online"]
+        )
+        back = next(v.vehicles[vehicle]["since"] for v in seen if v.stamp > healed_at and v.vehicles[vehicle]["online"])
         print(f"{vehicle}: offline seen {(gone - cut_at) / 1e9:.2f} s after the cut, "
               f"back {(back - healed_at) / 1e9:.2f} s after healing")  # fmt: skip
         assert (gone - cut_at) / 1e9 <= 2.0, f"{vehicle}: offline seen only {(gone - cut_at) / 1e9:.2f} s after"
-        assert (back - healed_at) / 1e9 <= 2.0, f"{vehicle}: back only {(back - healed_at) / 1e9:.2f} s after"
+        assert 0 < (back - healed_at) / 1e9 <= 2.0, f"{vehicle}: back only {(back - healed_at) / 1e9:.2f} s after"
         during = [v.vehicles[vehicle] for v in seen if cut_at + 2e9 < v.stamp < healed_at]
         assert during and all(not v["online"] and v["offline_reason"] for v in during)
 

@@ -71,6 +71,7 @@ class NetLab:
         (self.workdir / "logs").mkdir(parents=True, exist_ok=True)
         try:
             run_commands(self.topology.setup())
+            run_commands(self.topology.tuning(), tolerate=True)
         except LabError:
             self.close()
             raise

@@ -22,6 +22,9 @@ CHAIN = "FFLAB"
 """The iptables chain a truck's impairments live in (jumped to from INPUT for its link; the fleet server has one
 per truck, for the packets from that truck's address); ``heal`` flushes them."""
 ZENOH_PORT = 7447
+SYN_LINEAR = 30
+"""SYN retransmissions 1 s apart before the kernel backs off: a dropout of up to half a minute is followed by a
+rejoin within a second."""
 TAG = re.compile(r"^[a-z0-9]{1,8}$")
 
 
@@ -102,6 +105,13 @@ class Topology:
                 _iptables(fleet, "-A", "INPUT", "-s", truck.address, "-j", _chain(truck)),
             ]
         return commands
+
+    def tuning(self) -> list[list[str]]:
+        """What a site's hosts are told to set (docs/site.md), set in the lab's namespaces: SYNs 1 s apart for
+        the first ``SYN_LINEAR`` retransmissions, so a connection attempted during a dropout gets through within
+        a second of the link's return (Linux ≥ 6.5; older kernels keep their backoff)."""
+        return [["ip", "netns", "exec", node.netns, "sysctl", "-qw", f"net.ipv4.tcp_syn_linear_timeouts={SYN_LINEAR}"]
+                for node in self.nodes()]  # fmt: skip
 
     def teardown(self) -> list[list[str]]:
         """Commands that remove the lab (each may fail when already gone)."""
