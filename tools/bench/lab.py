@@ -1,7 +1,7 @@
 """``forkfleet bench lab``: does the onboard loop notice the Wi-Fi? One truck in the network lab (root), driving
 goals back and forth, its link undisturbed, then cut, then losing 20 % of its packets; the pose → command time
-of its controller in each phase, from the truck's own black box (the onboard recorder's receive times of a pose
-and of the command that answers it, tied by ``pose_stamp``), against the undisturbed phase of the same run.
+of its controller in each phase, as an onboard subscriber sees it (``tools.lab.probe``: the arrival of a pose and
+of the command that answers it, tied by ``pose_stamp``), against the undisturbed phase of the same run.
 
 The truck runs the ``continue`` comms-loss policy, so it drives through every phase (under ``stop`` it would
 hold during the cut, and a standing truck's loop is not the one to compare).
@@ -11,12 +11,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
-
-from mcap.reader import make_reader
 
 from tools.bench.report import BenchReport, Figure
 from tools.bench.setpoints import percentile
@@ -28,7 +26,9 @@ PHASES = ("undisturbed", "cut", "loss 20 %")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--lab-phase", type=float, default=20.0, metavar="S", help="s per phase (default 20)")
+    parser.add_argument(
+        "--lab-phase", type=float, default=40.0, metavar="S", help="s per phase, in 5 s turns (default 40)"
+    )
 
 
 def run(args: argparse.Namespace) -> BenchReport:
@@ -62,8 +62,9 @@ def run(args: argparse.Namespace) -> BenchReport:
             met=percentile(latencies[phase], 99) <= 1.1 * percentile(base, 99),
         )
     report.notes.append(
-        "pose → command on the truck: the black box's receive time of the command minus that of its pose; "
-        f"{args.lab_phase:g} s per phase, the truck driving 5 m goals back and forth (continue policy)"
+        "pose → command on the truck: an onboard subscriber's arrival time of the command minus that of its pose; "
+        f"{args.lab_phase:g} s per phase in {SLICE:g} s turns, the truck driving 5 m goals back and forth (continue "
+        "policy)"
     )
     return report
 
@@ -72,26 +73,39 @@ def _name(phase: str) -> str:
     return phase.split(maxsplit=1)[0]
 
 
+SLICE = 5.0
+"""s of one phase in one round: the phases take turns, so a drift of the machine's speed weighs on all alike."""
+
+
 def _measure(workdir: Path, seconds: float) -> dict[str, list[float]]:
     settings = workdir / "continue.json"
     settings.write_text(json.dumps({"comms_loss": {"policy": "continue"}}))
     topology = Topology((TRUCK,), tag="ffbench")
-    windows: dict[str, tuple[int, int]] = {}
+    windows: dict[str, list[tuple[int, int]]] = {phase: [] for phase in PHASES}
+    pairs = workdir / "probe.jsonl"
     with NetLab(topology, workdir, controller_settings=settings) as lab:
         lab.start()
-        _wait_online(lab)
+        _wait_online(lab)  # (the truck's router is up: the probe connects to it)
+        probe = lab.spawn(topology.truck(TRUCK), "probe", [TRUCK, str(pairs)], module="tools.lab.probe")
         impair = {"undisturbed": lambda: None, "cut": lambda: lab.cut(TRUCK), "loss 20 %": lambda: lab.loss(TRUCK, 0.2)}
-        for i, phase in enumerate(PHASES):
-            # A goal sent while the link still carries it; the truck drives it through the phase.
+        for round_ in range(max(1, round(seconds / SLICE))):
+            # A goal sent while the link carries it (5 m one way, then back); the truck drives it through the round.
             lab.heal(TRUCK)
-            lab.cli(topology.fleet, ["goal", TRUCK, f"--pose={5.0 if i % 2 == 0 else 0.0},0,0", "--id", f"b-{i}"])
-            time.sleep(1.0)
-            impair[phase]()
-            begin = time.time_ns()
-            time.sleep(seconds)
-            windows[phase] = (begin, time.time_ns())
+            time.sleep(1.5)  # the truck's router back on the fleet's
+            lab.cli(
+                topology.fleet, ["goal", TRUCK, f"--pose={5.0 if round_ % 2 == 0 else 0.0},0,0", "--id", f"b-{round_}"]
+            )
+            time.sleep(0.5)
+            for phase in PHASES:
+                lab.heal(TRUCK)
+                impair[phase]()
+                begin = time.monotonic_ns()
+                time.sleep(SLICE)
+                windows[phase].append((begin, time.monotonic_ns()))
         lab.heal(TRUCK)
-    return _latencies(lab.recordings(TRUCK), windows)
+        lab.signal(f"{TRUCK}/probe", signal.SIGTERM)
+        probe.wait(10.0)
+    return _latencies(pairs, windows)
 
 
 def _wait_online(lab: NetLab, timeout: float = 60.0) -> None:
@@ -104,23 +118,12 @@ def _wait_online(lab: NetLab, timeout: float = 60.0) -> None:
     raise RuntimeError(f"the lab's truck did not come online within {timeout:.0f} s: {lab.dead()}")
 
 
-def _latencies(folder: Path, windows: dict[str, tuple[int, int]]) -> dict[str, list[float]]:
-    poses: dict[int, int] = {}
-    commands: list[tuple[int, int]] = []
-    for path in sorted(folder.glob("*.mcap")):
-        with path.open("rb") as stream:
-            for _, channel, message in make_reader(stream).iter_messages():
-                payload: dict[str, Any] = json.loads(message.data)
-                if channel.topic.endswith("/pose"):
-                    poses[payload["stamp"]] = message.log_time
-                elif channel.topic.endswith("/cmd"):
-                    commands.append((payload["pose_stamp"], message.log_time))
+def _latencies(pairs: Path, windows: dict[str, list[tuple[int, int]]]) -> dict[str, list[float]]:
+    """Milliseconds from each pose's arrival to its command's, by the phase the pose arrived in."""
     out: dict[str, list[float]] = {phase: [] for phase in windows}
-    for pose_stamp, at in commands:
-        seen = poses.get(pose_stamp)
-        if seen is None:
-            continue
-        for phase, (begin, end) in windows.items():
-            if begin <= seen < end:
-                out[phase].append((at - seen) / 1e6)
+    for line in pairs.read_text().splitlines():
+        pair = json.loads(line)
+        for phase, slices in windows.items():
+            if any(begin <= pair["pose"] < end for begin, end in slices):
+                out[phase].append((pair["cmd"] - pair["pose"]) / 1e6)
     return out

@@ -101,16 +101,16 @@ class NetLab:
         run_commands(self.topology.teardown(), tolerate=True)
 
     # -- processes -------------------------------------------------------------------------------------------
-    def command(self, node: Node, args: list[str]) -> list[str]:
-        """``forkfleet ARGS`` as run in ``node``'s namespace."""
-        return ["ip", "netns", "exec", node.netns, sys.executable, "-m", "tools.cli", *args]
+    def command(self, node: Node, args: list[str], module: str = "tools.cli") -> list[str]:
+        """``forkfleet ARGS`` (or ``python -m MODULE ARGS``) as run in ``node``'s namespace."""
+        return ["ip", "netns", "exec", node.netns, sys.executable, "-m", module, *args]
 
-    def spawn(self, node: Node, name: str, args: list[str]) -> subprocess.Popen[bytes]:
+    def spawn(self, node: Node, name: str, args: list[str], module: str = "tools.cli") -> subprocess.Popen[bytes]:
         """Start ``forkfleet ARGS`` in ``node``'s namespace as ``<node>/<name>``, logging to ``logs/``."""
         key = f"{node.name}/{name}"
         log = (self.workdir / "logs" / f"{node.name}-{name}.log").open("ab")
         proc = subprocess.Popen(
-            self.command(node, args), stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT
+            self.command(node, args, module), stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT
         )
         log.close()
         self.processes[key] = proc
