@@ -18,4 +18,7 @@ def test_pairs_fall_in_the_phase_and_turn_their_pose_arrived_in(tmp_path: Path) 
     )
     windows = {"undisturbed": [(0, 200), (800, 1000)], "cut": [(200, 300)], "loss 20 %": [(300, 800)]}
     got = _latencies(pairs, windows)
-    assert got == pytest.approx({"undisturbed": [1.0999, 0.9001], "cut": [2.24975], "loss 20 %": [0.4001]})
+    expected = {"undisturbed": [1.0999, 0.9001], "cut": [2.24975], "loss 20 %": [0.4001]}
+    assert set(got) == set(expected)
+    for phase, values in expected.items():
+        assert got[phase] == pytest.approx(values), phase
