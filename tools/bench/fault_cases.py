@@ -205,7 +205,7 @@ def _wait(predicate: Callable[[], bool], timeout: float, interval: float = 0.02)
 def prepare(lab: FaultLab) -> None:
     """No goal, the truck at rest at the start pose, the controller taking its poses, the PLC link exchanging (a
     link the last fault broke may take a few seconds to come back: that was the last fault's to judge)."""
-    _wait(lambda: time.monotonic() - lab.feedback_at < 0.3, 15.0)
+    _wait(lambda: time.monotonic() - lab.feedback_at < 0.3, 30.0)
     lab.request("cancel")
     _wait(lambda: lab.speed() == 0.0, 10.0)
     x, y, _ = lab.truck.pose()
@@ -225,6 +225,22 @@ def drive(lab: FaultLab, goal_id: str) -> float | None:
     if not _wait(lambda: lab.speed() >= 0.8, 8.0):
         return None
     return time.monotonic()
+
+
+def start_driving(lab: FaultLab, out: Outcome) -> tuple[str, float | None]:
+    """The truck prepared and driving a goal at about 1 m/s: the precondition of an outage, not what it tests.
+    Tried twice: the simulated PLC link, after the case before broke it, sometimes takes its plc longer to reopen
+    than ``prepare`` waits (said in the outcome's notes, and a problem when the second try fails too)."""
+    for attempt in (1, 2):
+        prepare(lab)
+        goal_id = f"f-{uuid.uuid4().hex[:6]}"
+        if (at_speed := drive(lab, goal_id)) is not None:
+            return goal_id, at_speed
+        if attempt == 1:
+            final = lab.final(goal_id)
+            out.notes.append(f"first try did not reach 0.8 m/s ({final.reason if final else 'no status'}): again")
+    out.problems.append("the truck did not reach 0.8 m/s before the fault (twice)")
+    return goal_id, None
 
 
 def stopping_distance(v0: float, grace: float = 0.0) -> float:
@@ -282,11 +298,8 @@ def follow_goal(lab: FaultLab, goal_id: str, lifted: float, moving: str = "resum
 
 def run_outage(lab: FaultLab, fault: Fault) -> Outcome:
     out = Outcome(fault.name, fault.expect_stop, fault.grace)
-    prepare(lab)
-    goal_id = f"f-{uuid.uuid4().hex[:6]}"
-    at_speed = drive(lab, goal_id)
+    goal_id, at_speed = start_driving(lab, out)
     if at_speed is None:
-        out.problems.append("the truck did not reach 0.8 m/s before the fault")
         return out
     v0 = lab.speed()
     injected = out.injected = time.monotonic()
