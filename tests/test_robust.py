@@ -14,7 +14,7 @@ from services.controller.controllers import controller
 from services.controller.modes import Mode, Reason
 from services.controller.params import ControlParams, RobustOptions, gain_set
 from services.controller.robust import RobustState, robust_initial_state, robust_step
-from services.controller.robust.direction import choose_reverse
+from services.controller.robust.direction import choose_direction
 from services.controller.robust.estimator import filter_pose
 from services.controller.robust.manoeuvres import staging_pose
 from sim.closed_loop import simulate, simulate_batch
@@ -75,7 +75,7 @@ def test_a_goal_behind_is_approached_in_reverse_and_one_ahead_forwards() -> None
 
 def test_direction_choice_keeps_its_direction_when_both_are_alike() -> None:
     for was in (False, True):
-        assert bool(choose_reverse(SCALAR, was, (0.0, -2.0, 0.0), (0.0, 0.0, 0.0), EXP, OPTIONS)) == was
+        assert bool(choose_direction(SCALAR, was, (0.0, -2.0, 0.0), (0.0, 0.0, 0.0), EXP, OPTIONS).reverse) == was
 
 
 def test_a_goal_abeam_does_not_stall_the_truck() -> None:

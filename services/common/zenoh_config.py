@@ -104,20 +104,15 @@ WIFI_LINK: tuple[tuple[str, str], ...] = (
     ("connect/retry", "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 1.5}"),
 )
 """A router on a link that drops out (a truck's Wi-Fi): the link is declared dead after 1 s without traffic
-(keep-alives every 250 ms, so a lost few do not kill it), and a lost connection is retried every 0.25–1 s. A
-connection begun during a dropout waits on the kernel's SYN retransmissions, which back off (2, 4, 8 … s apart
-after the first few): the onboard computer should keep them 1 s apart (``SYN_SYSCTL``), or the truck rejoins
-seconds after the link is back. With
+(keep-alives every 250 ms, so a lost few do not kill it), and a lost connection is retried every 0.25–1 s. With
 Zenoh's defaults (a 10 s lease, retries backing off to 4 s) the fleet sees a truck go 10 s late and back up to
-4 s late; set on both ends of the link (the fleet's router and each truck's)."""
+4 s late; set on both ends of the link (the fleet's router and each truck's). A connection begun during a dropout
+also waits on the kernel's SYN retransmissions, which back off after the first few: docs/site.md says which
+sysctl keeps them 1 s apart."""
 
 
 def parse_override(text: str) -> tuple[str, str]:
     """``KEY:JSON5`` of a ``--cfg`` flag."""
-    return _override(text)
-
-
-def _override(text: str) -> tuple[str, str]:
     key, sep, value = text.partition(":")
     if not sep or not key:
         raise argparse.ArgumentTypeError(f"--cfg wants KEY:JSON5, got {text!r}")
@@ -159,7 +154,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         dest="zenoh_cfg",
         action="append",
         default=[],
-        type=_override,
+        type=parse_override,
         metavar="KEY:JSON5",
         help="Zenoh configuration override (repeatable)",
     )

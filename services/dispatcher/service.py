@@ -164,8 +164,9 @@ class DispatcherService:
                 info.last_fault = f"goal {message.goal_id} {message.state}: {message.reason}"
             run = info.mission
             if run is not None and message.goal_id == run.goal_id() and message.state in TERMINAL:
-                if message.state == "succeeded" and run.dwell_until is None:  # (a repeated status: once)
-                    run.dwell_until = self.clock() + run.mission.steps[run.step].dwell
+                if message.state == "succeeded":
+                    if run.dwell_until is None:  # (a status repeated after a silence starts no second dwell)
+                        run.dwell_until = self.clock() + run.mission.steps[run.step].dwell
                 else:
                     log.warning("mission %s failed at step %d: %s", run.mission.mission_id, run.step, message.reason)
                     info.mission = None

@@ -30,7 +30,7 @@ from pathlib import Path
 from types import FrameType
 
 from tools.args import positive_float, positive_int
-from tools.lab.netlab import LabError, NetLab, missing, run_commands
+from tools.lab.netlab import ROOT, LabError, NetLab, in_namespace, missing, run_commands
 from tools.lab.topology import Topology
 
 STATE_DIR = Path("/run/forkfleet")
@@ -91,8 +91,7 @@ def run(args: argparse.Namespace) -> int:
         if args.action == "exec":
             command = args.command[1:] if args.command[:1] == ["--"] else args.command
             node = topology.fleet if args.node == "fleet" else topology.truck(args.node)
-            lab = NetLab(topology, Path("."))
-            return subprocess.run(lab.command(node, command), check=False).returncode
+            return subprocess.run(in_namespace(node, command), check=False, cwd=ROOT).returncode
         commands = {
             "cut": lambda: topology.cut(args.truck),
             "heal": lambda: topology.heal(args.truck),

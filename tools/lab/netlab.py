@@ -44,6 +44,11 @@ def missing() -> str | None:
     return f"the network lab needs {', '.join(absent)} (Debian: iproute2, iptables)" if absent else None
 
 
+def in_namespace(node: Node, args: list[str], module: str = "tools.cli") -> list[str]:
+    """``forkfleet ARGS`` (or ``python -m MODULE ARGS``) as run in ``node``'s namespace."""
+    return ["ip", "netns", "exec", node.netns, sys.executable, "-m", module, *args]
+
+
 def run_commands(commands: list[list[str]], tolerate: bool = False) -> None:
     """Run each command; the first failure raises ``LabError`` with its stderr (unless ``tolerate``)."""
     for command in commands:
@@ -101,16 +106,12 @@ class NetLab:
         run_commands(self.topology.teardown(), tolerate=True)
 
     # -- processes -------------------------------------------------------------------------------------------
-    def command(self, node: Node, args: list[str], module: str = "tools.cli") -> list[str]:
-        """``forkfleet ARGS`` (or ``python -m MODULE ARGS``) as run in ``node``'s namespace."""
-        return ["ip", "netns", "exec", node.netns, sys.executable, "-m", module, *args]
-
     def spawn(self, node: Node, name: str, args: list[str], module: str = "tools.cli") -> subprocess.Popen[bytes]:
         """Start ``forkfleet ARGS`` in ``node``'s namespace as ``<node>/<name>``, logging to ``logs/``."""
         key = f"{node.name}/{name}"
         log = (self.workdir / "logs" / f"{node.name}-{name}.log").open("ab")
         proc = subprocess.Popen(
-            self.command(node, args, module), stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT
+            in_namespace(node, args, module), stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT
         )
         log.close()
         self.processes[key] = proc
@@ -119,7 +120,7 @@ class NetLab:
     def cli(self, node: Node, args: list[str], timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
         """Run ``forkfleet ARGS`` in ``node``'s namespace and wait for it (an operator at that node)."""
         return subprocess.run(
-            self.command(node, args), capture_output=True, text=True, timeout=timeout, check=False, cwd=ROOT
+            in_namespace(node, args), capture_output=True, text=True, timeout=timeout, check=False, cwd=ROOT
         )
 
     def signal(self, key: str, sig: int) -> None:

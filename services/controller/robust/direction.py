@@ -51,11 +51,3 @@ def choose_direction(
         return Direction(reverse, backward if reverse else forward, forward)
     chosen = Navigation(*(xp.where(reverse, b, f) for f, b in zip(forward, backward, strict=True)))
     return Direction(reverse, chosen, forward)
-
-
-def choose_reverse(
-    xp: Ops, was_reverse: Flag, pose: tuple[Real, Real, Real], target: tuple[Real, Real, Real], gains: Gains,
-    options: RobustOptions,
-) -> Flag:  # fmt: skip
-    """Whether :func:`choose_direction` drives in reverse."""
-    return choose_direction(xp, was_reverse, pose, target, gains, options).reverse
