@@ -72,7 +72,8 @@ def test_silence_gives_timeout_within_the_cycle(link: tuple[Nav200Emulator, PtyL
 
 def test_dropouts_and_bad_bccs_are_recovered_by_retries(link: tuple[Nav200Emulator, PtyLink | TcpLink, str]) -> None:
     emulator, _, url = link
-    driver = started(url, reply_timeout=0.02, retries=4)
+    # A quiet time short enough to settle within the next poll (a dropped reply is not a late one).
+    driver = started(url, reply_timeout=0.02, retries=4, resync_quiet=0.05)
     try:
         emulator.config.dropout = 0.3
         emulator.config.bad_bcc = 0.3
@@ -126,5 +127,42 @@ def test_port_closed_and_reopened(link: tuple[Nav200Emulator, PtyLink | TcpLink,
         driver.open()
         driver.start(deadline=time.monotonic() + 2.0)
         assert driver.poll().valid
+    finally:
+        driver.close()
+
+
+def poll_for(driver: Nav200Driver, seconds: float, until_valid: bool = False, period: float = 0.1) -> list[str]:
+    """Poll at the service's rate, each poll bounded by its period, as the localisation loop does."""
+    reasons: list[str] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and not (until_valid and "ok" in reasons):
+        deadline = time.monotonic() + period
+        reasons.append(driver.poll(deadline=deadline).reason)
+        time.sleep(max(0.0, deadline - time.monotonic()))
+    return reasons
+
+
+@pytest.mark.parametrize("quiet", [0.0, 1.0])
+def test_replies_delayed_past_the_timeout_are_never_taken_for_fresh(
+    link: tuple[Nav200Emulator, PtyLink | TcpLink, str], quiet: float
+) -> None:
+    """The protocol has no transaction id. Without a quiet line after a timeout (``quiet`` 0) a reply 0.3 s late
+    lands in a later request's window and passes for its answer; with one, every late reply is thrown away."""
+    emulator, _, url = link
+    driver = started(url, reply_timeout=0.03, resync_quiet=quiet)
+    try:
+        assert driver.poll().valid
+        emulator.config.latency = 0.3
+        delayed = poll_for(driver, 5.0 if quiet == 0.0 else 3.0, until_valid=quiet == 0.0)
+        emulator.config.latency = 0.0
+        if quiet == 0.0:
+            assert "ok" in delayed, delayed  # the hazard is real: a stale pose passes as a fresh one
+            return
+        assert "ok" not in delayed, delayed
+        assert {"timeout", "resync"} <= set(delayed) and driver.discarded_bytes > 0
+        # Back once the emulator's backlog (each queued request answered 0.3 s late) is out and the line quiet.
+        recovered = poll_for(driver, 6.0, until_valid=True)
+        assert recovered[-1] == "ok", recovered
+        assert set(poll_for(driver, 0.5)) == {"ok"}
     finally:
         driver.close()

@@ -37,6 +37,13 @@ def add_serial_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--layer", type=int, help="reflector layer to use")
     parser.add_argument("--reply-timeout", type=float, default=0.05, help="per-attempt reply timeout, s")
     parser.add_argument(
+        "--resync-quiet",
+        type=float,
+        default=1.0,
+        help="after a timeout, s the line must be quiet before the next request (a reply later than the timeout "
+        "is thrown away, not taken for a later request's; default %(default)s)",
+    )
+    parser.add_argument(
         "--omega-scale",
         choices=[s.value for s in OmegaScale],
         default=OmegaScale.BINARY.value,
@@ -51,9 +58,12 @@ def driver_settings(args: argparse.Namespace) -> tuple[SerialSettings, DriverCon
             raise ValueError(f"--{name.replace('_', '-')} must be within {low}–{high}, got {value}")
     if not 0.001 <= args.reply_timeout <= 5.0:
         raise ValueError("--reply-timeout must be within 0.001–5 s")
+    if not 0.0 <= args.resync_quiet <= 10.0:
+        raise ValueError("--resync-quiet must be within 0–10 s")
     serial = SerialSettings(args.port, baudrate=args.baud, parity=args.parity)
     config = DriverConfig(
         reply_timeout=args.reply_timeout,
+        resync_quiet=args.resync_quiet,
         min_quality=args.min_quality,
         min_reflectors=args.min_reflectors,
         sliding_mean=args.sliding_mean,

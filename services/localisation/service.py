@@ -24,6 +24,7 @@ from services.localisation.nav200.driver import (
     DriverConfig,
     Nav200Driver,
     Nav200PortError,
+    Nav200Resyncing,
     PoseResult,
     SerialSettings,
 )
@@ -168,6 +169,9 @@ class LocalisationService:
             self.driver.start(deadline=deadline + 1.0)
         except Nav200PortError as error:
             self._lost(error)
+            return False
+        except Nav200Resyncing:
+            health.count("invalid:resync")  # late replies still draining after a timeout: try next period
             return False
         except Nav200Error as error:
             health.count("start_failures")

@@ -32,6 +32,10 @@ class Nav200Timeout(Nav200Error, TimeoutError):
         self.attempts = attempts
 
 
+class Nav200Resyncing(Nav200Error):
+    """The line is in doubt after a timeout and has not yet been quiet long enough to trust a reply again."""
+
+
 class Nav200ErrorReply(Nav200Error):
     def __init__(self, request: Telegram, reply: ErrorReply) -> None:
         super().__init__(f"{request.mode}{request.function} failed: {reply.text}")
@@ -68,9 +72,17 @@ class DriverConfig:
     layer: int | None = None
     speed_frame: Literal["map", "vehicle"] = "map"
     omega_scale: OmegaScale = OmegaScale.BINARY
+    resync_quiet: float = 1.0
+    """After an exchange times out, s the line must be quiet (nothing sent, nothing received) before the next
+    request. The protocol has no transaction id: a reply delayed past its timeout would otherwise be read as the
+    answer to a later request, and a pose that old published as fresh. A reply later than this still would."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.resync_quiet <= 10.0:
+            raise ValueError(f"resync_quiet must be within 0–10 s, got {self.resync_quiet}")
 
 
-PoseReason = Literal["ok", "no_fix", "low_quality", "few_reflectors", "error_reply", "timeout", "port"]
+PoseReason = Literal["ok", "no_fix", "low_quality", "few_reflectors", "error_reply", "timeout", "resync", "port"]
 
 
 @dataclass(frozen=True)
@@ -108,6 +120,12 @@ class Nav200Driver:
     decoder: StreamDecoder = field(default_factory=lambda: StreamDecoder(REPLY_FORMATS))
     exchanges: int = 0
     timeouts: int = 0
+    discarded_bytes: int = 0
+    """Bytes read and thrown away while resynchronising after a timeout (late replies)."""
+    in_doubt: bool = False
+    """A request went unanswered: its reply may still be on its way."""
+    _line_active: float = field(default=-float("inf"), repr=False)
+    """Last time a request was written or a byte read, ``clock()`` s."""
 
     def open(self) -> None:
         s = self.serial_settings
@@ -124,6 +142,7 @@ class Nav200Driver:
         except (serial.SerialException, OSError, ValueError) as error:
             raise Nav200PortError(s.url, error) from error
         self.decoder.clear()
+        self.in_doubt = False  # a new connection carries no reply to an old request
 
     def close(self) -> None:
         if self.port is not None:
@@ -159,6 +178,8 @@ class Nav200Driver:
         """
         if self.port is None:
             raise Nav200PortError(self.serial_settings.url, RuntimeError("port is not open"))
+        if self.in_doubt:
+            self._settle(deadline)
         started = self.clock()
         attempts = 0
         payload = request.encode()
@@ -172,6 +193,7 @@ class Nav200Driver:
                 self.port.reset_input_buffer()
                 self.decoder.clear()
                 self.port.write(payload)
+                self._line_active = self.clock()
                 reply = self._read_reply(request, expect, now + self.config.reply_timeout, deadline)
             except Nav200Error:
                 raise
@@ -181,7 +203,27 @@ class Nav200Driver:
                 return reply
             log.debug("no reply to %s%s (try %d)", request.mode, request.function, attempts)
         self.timeouts += 1
+        self.in_doubt = True
         raise Nav200Timeout(request, attempts, self.clock() - started)
+
+    def _settle(self, deadline: float | None) -> None:
+        """Read and discard until the line has been quiet for ``resync_quiet``; raise ``Nav200Resyncing`` if
+        ``deadline`` (or, without one, twice that quiet time) comes first."""
+        assert self.port is not None
+        quiet = self.config.resync_quiet
+        end = deadline if deadline is not None else self.clock() + 2.0 * quiet
+        while self.clock() - self._line_active < quiet:
+            if self.clock() >= end:
+                raise Nav200Resyncing(f"line quiet {self.clock() - self._line_active:.2f} of {quiet:.2f} s")
+            try:
+                chunk = self.port.read(max(1, self.port.in_waiting))
+            except (serial.SerialException, OSError, termios.error) as error:
+                raise Nav200PortError(self.serial_settings.url, error) from error
+            if chunk:
+                self.discarded_bytes += len(chunk)
+                self._line_active = self.clock()
+        self.decoder.clear()
+        self.in_doubt = False
 
     def _read_reply(
         self, request: Telegram, expect: set[tuple[str, str]], attempt_end: float, deadline: float | None
@@ -197,6 +239,8 @@ class Nav200Driver:
             # The port's timeout stays at READ_SLICE (changing it reconfigures the tty every call): a read
             # returns as soon as a byte is there, and the loop checks the deadline between slices.
             chunk = self.port.read(max(1, self.port.in_waiting))
+            if chunk:
+                self._line_active = self.clock()
             for telegram in self.decoder.feed(chunk):
                 if self._matches(request, telegram, expect):
                     return telegram
@@ -237,4 +281,6 @@ class Nav200Driver:
             return PoseResult(None, "error_reply", error.reply.text)
         except Nav200Timeout as error:
             return PoseResult(None, "timeout", str(error))
+        except Nav200Resyncing as error:
+            return PoseResult(None, "resync", str(error))
         return judge(parse_position(reply), self.config)
