@@ -120,6 +120,7 @@ class Nav200Driver:
     decoder: StreamDecoder = field(default_factory=lambda: StreamDecoder(REPLY_FORMATS))
     exchanges: int = 0
     timeouts: int = 0
+    bytes_read: int = 0
     discarded_bytes: int = 0
     """Bytes read and thrown away while resynchronising after a timeout (late replies)."""
     in_doubt: bool = False
@@ -182,6 +183,7 @@ class Nav200Driver:
             self._settle(deadline)
         started = self.clock()
         attempts = 0
+        unanswered = False  # an attempt had no byte back: its reply may yet come (a corrupted one is no late one)
         payload = request.encode()
         self.exchanges += 1
         while attempts <= self.config.retries:
@@ -194,6 +196,7 @@ class Nav200Driver:
                 self.decoder.clear()
                 self.port.write(payload)
                 self._line_active = self.clock()
+                read_before = self.bytes_read
                 reply = self._read_reply(request, expect, now + self.config.reply_timeout, deadline)
             except Nav200Error:
                 raise
@@ -201,9 +204,10 @@ class Nav200Driver:
                 raise Nav200PortError(self.serial_settings.url, error) from error
             if reply is not None:
                 return reply
+            unanswered |= self.bytes_read == read_before
             log.debug("no reply to %s%s (try %d)", request.mode, request.function, attempts)
         self.timeouts += 1
-        self.in_doubt = True
+        self.in_doubt = unanswered
         raise Nav200Timeout(request, attempts, self.clock() - started)
 
     def _settle(self, deadline: float | None) -> None:
@@ -241,6 +245,7 @@ class Nav200Driver:
             chunk = self.port.read(max(1, self.port.in_waiting))
             if chunk:
                 self._line_active = self.clock()
+                self.bytes_read += len(chunk)
             for telegram in self.decoder.feed(chunk):
                 if self._matches(request, telegram, expect):
                     return telegram
