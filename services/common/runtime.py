@@ -254,24 +254,39 @@ def settings_problem(service: str, settings: ZenohSettings) -> int | None:
     return None
 
 
-def run_service(service: str, vehicle: str, settings: ZenohSettings, body: Callable[[ServiceRuntime], None]) -> int:
-    """Open the runtime, stop on SIGINT/SIGTERM, run ``body`` until it returns; the process exit code."""
+def run_service(
+    service: str,
+    vehicle: str,
+    settings: ZenohSettings,
+    body: Callable[[ServiceRuntime], None],
+    announce: bool = True,
+) -> int:
+    """Open the runtime, stop on SIGINT/SIGTERM, run ``body`` until it returns; the process exit code.
+
+    ``announce=False``: the body declares the liveliness token itself once it serves its queries (whoever waits
+    for the token may query at once)."""
     problem = settings_problem(service, settings)
     if problem is not None:
         return problem
-    with ServiceRuntime(service, vehicle, settings) as runtime:
+    with ServiceRuntime(service, vehicle, settings, announce=announce) as runtime:
         runtime.install_signal_handlers()
         body(runtime)
     return 0
 
 
-def run_services(service: str, bodies: dict[str, Callable[[ServiceRuntime], None]], settings: ZenohSettings) -> int:
+def run_services(
+    service: str,
+    bodies: dict[str, Callable[[ServiceRuntime], None]],
+    settings: ZenohSettings,
+    announce: bool = True,
+) -> int:
     """Several vehicles' instances of one service in one process, on one Zenoh session: each vehicle keeps its
     own runtime (liveliness token, health, keys) and its body runs in its own thread. SIGINT/SIGTERM stop all;
-    a body that fails stops all and makes the exit code 1 (the launcher restarts the process)."""
+    a body that fails stops all and makes the exit code 1 (the launcher restarts the process). ``announce`` as
+    for ``run_service``."""
     if len(bodies) == 1:
         ((vehicle, body),) = bodies.items()
-        return run_service(service, vehicle, settings, body)
+        return run_service(service, vehicle, settings, body, announce)
     problem = settings_problem(service, settings)
     if problem is not None:
         return problem
@@ -285,7 +300,9 @@ def run_services(service: str, bodies: dict[str, Callable[[ServiceRuntime], None
 
     def run_one(vehicle: str, body: Callable[[ServiceRuntime], None]) -> None:
         try:
-            with ServiceRuntime(service, vehicle, settings, session=session, stop_event=stop) as runtime:
+            with ServiceRuntime(
+                service, vehicle, settings, session=session, stop_event=stop, announce=announce
+            ) as runtime:
                 body(runtime)
         except Exception:
             log.exception("%s: %s failed; stopping the process", service, vehicle)

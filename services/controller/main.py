@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     bodies = {v: _body(c) for v, c in configs.items()}
     own = f"controller/{vehicles[0]}" if len(vehicles) == 1 else None
-    return run_services("controller", bodies, settings_from_args(args, own))
+    return run_services("controller", bodies, settings_from_args(args, own), announce=False)
 
 
 def _body(config: ControllerConfig) -> Callable[[ServiceRuntime], None]:

@@ -111,6 +111,7 @@ class ControllerService:
         rt.subscribe(HEARTBEAT, self.on_heartbeat, vehicle=FLEET_WIDE)
         rt.declare(rt.session.declare_queryable(rt.key(GOAL), self.on_goal_query))
         rt.declare(rt.session.declare_queryable(rt.key(GOAL_CANCEL), self.on_cancel_query))
+        rt.announce()  # alive once a goal can be answered: whoever waits for the token may send one at once
         g = self.config.gains
         log.info(
             "%s: controller ready (%s; k_v %g, k_α %g, k_φ %g, k_θ %g, ε_p %g m, ε_θe %g rad); goals on %s",

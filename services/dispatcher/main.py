@@ -27,7 +27,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     settings = settings_from_args(args, "dispatcher")
-    return run_service("dispatcher", "_", settings, lambda rt: DispatcherService(rt).run())
+    return run_service("dispatcher", "_", settings, lambda rt: DispatcherService(rt).run(), announce=False)
 
 
 def main(argv: list[str] | None = None) -> int:

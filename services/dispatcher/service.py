@@ -84,6 +84,7 @@ class DispatcherService:
         rt.serve_queries(rt.key(DISPATCH_MISSION, "_"), self.handle_mission)
         rt.serve_queries(rt.key(DISPATCH_REQUEST, "_"), self.handle_request)
         rt.serve_queries(rt.key(DISPATCH_STATUS, "_"), self.handle_status)
+        rt.announce()  # alive once its queries are served
         log.info("dispatcher ready on %s/_/dispatcher/*", rt.root)
         while not rt.stop_event.wait(min(TICK, HEARTBEAT_PERIOD)):
             try:
