@@ -13,7 +13,8 @@ from numpy.typing import NDArray
 from schemas import ActuatorFeedback, GoalStatus, MessageRejected, decode
 from schemas.keys import match_key
 from schemas.vehicle import PAPER_TRUCK
-from tools.replay.read import ReadReport, read_files
+from tools.replay.merge import merged_records
+from tools.replay.read import ReadReport
 
 SERIES_FIELDS: dict[str, tuple[str, ...]] = {
     "pose": ("x", "y", "theta"),
@@ -73,7 +74,7 @@ def load(paths: list[Path], root: str = "fleet") -> Recording:
     statuses: list[dict[str, Any]] = []
     faults: dict[str, list[tuple[float, str]]] = defaultdict(list)
     report = ReadReport()
-    for record in read_files(paths, report):
+    for record in merged_records(paths, report, root):
         found = match_key(record.topic, root)
         if found is None or found.vehicle == "_" or found.spec.model is None:
             continue
@@ -108,7 +109,7 @@ def goals_from(statuses: list[dict[str, Any]]) -> list[GoalRun]:
     runs: dict[tuple[str, str], GoalRun] = {}
     for s in sorted(statuses, key=lambda row: row["stamp"]):
         key = (s["vehicle"], s["goal_id"])
-        if s["state"] == "active" and s.get("goal_x") is not None:
+        if s["state"] == "active" and all(s.get(k) is not None for k in ("goal_x", "goal_y", "goal_theta")):
             runs[key] = GoalRun(
                 s["vehicle"],
                 s["goal_id"],

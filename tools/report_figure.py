@@ -123,7 +123,8 @@ def goal_figure(rec: Recording, run: GoalRun) -> Any:
     for ax in (ax_states, ax_v, ax_delta):
         _shade(ax, state, run.start, end)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        if ax.get_legend_handles_labels()[0]:  # a recording without commands or states leaves a panel empty
+            ax.legend(fontsize=7, loc="upper right")
     patches = [Patch(color=c, alpha=0.3, label=f"mode {m}") for m, c in MODE_SHADES.items()]
     fig.legend(
         handles=patches,

@@ -28,6 +28,7 @@ from schemas import ActuatorFeedback, GoalStatus, MessageRejected, Pose2D, decod
 from schemas.keys import match_key
 from services.recorder.writer import MESSAGE_ENCODING, SCHEMA_ENCODING, RecordingWriter
 from tools.replay.read import ReadReport, read_files
+from tools.replay.view.events import goal_pose
 from tools.replay.view.scene import GOAL_COLOURS, Footprint, truck_colour
 
 SCHEMAS = Path(__file__).with_name("foxglove_schemas")
@@ -209,7 +210,7 @@ class FoxgloveExport:
             self.put("foxglove/tf", "FrameTransforms", {"transforms": [tf]}, log_time, message.stamp)
         elif isinstance(message, GoalStatus):
             row = message.model_dump()
-            if row.get("goal_x") is not None:
+            if goal_pose(row) is not None:
                 self.goals[f"{v}/{message.goal_id}"] = row
             goal = self.goals.get(f"{v}/{message.goal_id}")
             if goal is not None:

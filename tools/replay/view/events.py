@@ -45,13 +45,20 @@ def plc_state(row: dict[str, Any]) -> str:
     return "driving" if reason == "command" else reason.replace("_", " ")
 
 
+def goal_pose(row: dict[str, Any]) -> tuple[float, float, float] | None:
+    """The goal a status names, if it names all of x, y and heading (a status may name none or only some)."""
+    values = [row.get(k) for k in ("goal_x", "goal_y", "goal_theta")]
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+        return None
+    return float(values[0]), float(values[1]), float(values[2])  # type: ignore[arg-type]
+
+
 def goal_text(vehicle: str, row: dict[str, Any]) -> tuple[str, str]:
     state = str(row.get("state"))
     text = f"{vehicle}: goal {row.get('goal_id')} {state}"
-    if row.get("goal_x") is not None and state in ("accepted", "active"):
-        text += (
-            f" ({float(row['goal_x']):.2f}, {float(row['goal_y']):.2f}, {math.degrees(float(row['goal_theta'])):.0f}°)"
-        )
+    pose = goal_pose(row)
+    if pose is not None and state in ("accepted", "active"):
+        text += f" ({pose[0]:.2f}, {pose[1]:.2f}, {math.degrees(pose[2]):.0f}°)"
     if row.get("reason"):
         text += f": {row['reason']}"
     if row.get("error_position") is not None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 from tools.replay.view.collect import Fleet
+from tools.replay.view.events import goal_pose
 
 PLOT_HEIGHT = 40.0
 """The eye's height above the map per metre of the map's extent (a 60° field of view sees about 1.15 × it)."""
@@ -31,9 +32,10 @@ def map_bounds(fleet: Fleet) -> tuple[float, float, float, float]:
                 ys += [float(rows.numbers["y"].min()), float(rows.numbers["y"].max())]
         goals = truck.get("goal_status")
         for row in goals.rows if goals is not None else []:
-            if row.get("goal_x") is not None:
-                xs.append(float(row["goal_x"]))
-                ys.append(float(row["goal_y"]))
+            pose = goal_pose(row)
+            if pose is not None:
+                xs.append(pose[0])
+                ys.append(pose[1])
     if not xs:
         return -5.0, 5.0, -5.0, 5.0
     return min(xs), max(xs), min(ys), max(ys)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from tools.replay.view.collect import Rows, Truck
-from tools.replay.view.events import changes, plc_keys, plc_state, truck_events
+from tools.replay.view.events import changes, goal_pose, plc_keys, plc_state, truck_events
 from tools.replay.view.scene import (
     GOAL_COLOURS,
     MODE_COLOURS,
@@ -261,17 +261,14 @@ class Sender:
         times, strips, colours, labels = [], [], [], []
         for t, row in zip(goals.log_time, goals.rows, strict=True):
             gid = str(row.get("goal_id"))
-            if row.get("goal_x") is not None:
+            if goal_pose(row) is not None:
                 current[gid] = row
             goal = current.get(gid)
-            if goal is None:
+            pose = goal_pose(goal) if goal is not None else None
+            if goal is None or pose is None:
                 continue
             marker = goal_marker(
-                float(goal["goal_x"]),
-                float(goal["goal_y"]),
-                float(goal["goal_theta"]),
-                float(goal.get("tolerance_position") or 0.05),
-                float(goal.get("tolerance_heading") or 0.02),
+                *pose, float(goal.get("tolerance_position") or 0.05), float(goal.get("tolerance_heading") or 0.02)
             )
             times.append(t)
             strips.append(marker)
