@@ -4,6 +4,7 @@ Examples::
 
     forkfleet record --out recordings
     forkfleet record --out recordings --keys 'forklift-1/**' --split-size 100 --split-duration 600
+    forkfleet record --out /var/lib/forkfleet/black-box --keys 'forklift-1/**' --prefix forklift-1 --keep-size 2000
 """
 
 from __future__ import annotations
@@ -25,6 +26,15 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--keys", default="**", help="key expression under the root (default **)")
     parser.add_argument("--split-size", type=float, default=512.0, metavar="MB", help="start a new file at MB")
     parser.add_argument("--split-duration", type=float, default=3600.0, metavar="S", help="new file every S s")
+    parser.add_argument(
+        "--prefix", default="fleet", help="parts are named PREFIX-<UTC start>.mcap (a black box: the truck's name)"
+    )
+    parser.add_argument(
+        "--keep-size",
+        type=float,
+        metavar="MB",
+        help="keep at most MB of this recorder's parts in --out: the oldest go when a new part starts",
+    )
     parser.add_argument("--log-level", default="INFO")
     add_zenoh_arguments(parser)
     return parser
@@ -35,7 +45,18 @@ def run(args: argparse.Namespace) -> int:
     if args.split_size <= 0 or args.split_duration <= 0:
         print("forkfleet record: --split-size and --split-duration must be > 0", file=sys.stderr)
         return 2
-    config = RecorderConfig(args.out, keys=args.keys, split_size=args.split_size, split_duration=args.split_duration)
+    try:
+        config = RecorderConfig(
+            args.out,
+            keys=args.keys,
+            split_size=args.split_size,
+            split_duration=args.split_duration,
+            prefix=args.prefix,
+            keep_size=args.keep_size,
+        )
+    except ValueError as error:
+        print(f"forkfleet record: {error}", file=sys.stderr)
+        return 2
     # The liveliness token only once the subscription exists (the service's run() announces): whoever waits for
     # "recorder alive" loses nothing published after it.
     with ServiceRuntime("recorder", "_", settings_from_args(args, "recorder"), announce=False) as runtime:

@@ -16,6 +16,7 @@ import json
 import logging
 import os
 import platform
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -45,6 +46,16 @@ class RecorderConfig:
     queue_size: int = 200_000
     """Samples the Zenoh channel holds before it pushes back on the network."""
     prefix: str = "fleet"
+    """Parts are named ``<prefix>-<UTC start>.mcap``: a truck's black box names its parts after the truck."""
+    keep_size: float | None = None
+    """MB of this recorder's parts (``<prefix>-*.mcap`` in ``out``) kept on disk: when a new part starts, the
+    oldest are removed until the rest fit (``None``: keep everything)."""
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", self.prefix):
+            raise ValueError(f"prefix must be 1–64 letters, digits, '_', '.' or '-', got {self.prefix!r}")
+        if self.keep_size is not None and self.keep_size <= 0:
+            raise ValueError(f"keep size must be > 0 MB, got {self.keep_size}")
 
 
 def versions() -> dict[str, str]:
@@ -76,6 +87,8 @@ class Recorder:
         """The latest controller parameters of each vehicle, written as metadata into every part."""
         self.totals: dict[str, TopicCounts] = {}
         self.files: list[Path] = []
+        self.removed_parts = 0
+        """Old parts removed to keep within ``keep_size``."""
         self._file: IO[bytes] | None = None
         self._writer: RecordingWriter | None = None
         self._opened = 0.0
@@ -115,6 +128,30 @@ class Recorder:
         self._opened = time.monotonic()
         self.files.append(path)
         log.info("recording to %s", path)
+        self._remove_oldest_parts()
+
+    def _remove_oldest_parts(self) -> None:
+        """Bounded disk: the oldest finished parts of this recorder go until the rest fit in ``keep_size``."""
+        if self.config.keep_size is None:
+            return
+        current = self.files[-1]
+        parts = sorted(p for p in self.config.out.glob(f"{self.config.prefix}-*.mcap") if p != current)
+        sizes = {}
+        for part in parts:
+            with contextlib.suppress(OSError):
+                sizes[part] = part.stat().st_size
+        total, limit = sum(sizes.values()), self.config.keep_size * 1e6
+        for part in parts:
+            if total <= limit:
+                break
+            try:
+                part.unlink()
+            except OSError as error:
+                log.warning("recorder: cannot remove old part %s: %s", part, describe(error))
+                continue
+            total -= sizes.get(part, 0)
+            self.removed_parts += 1
+            log.info("recorder: removed the oldest part %s (keeping %g MB)", part, self.config.keep_size)
 
     def _fail(self, error: OSError, what: str) -> None:
         """A disk fault: one line, the part abandoned (valid up to its last flush), retries from now on."""
@@ -315,6 +352,7 @@ class Recorder:
         counters = {
             "files": len(self.files),
             "write_errors": self.write_errors,
+            "removed_parts": self.removed_parts,
             "disk_fault": int(self.fault is not None),
         }
         for name in ("received", "written", "dropped", "invalid"):

@@ -27,6 +27,8 @@ from tools.lab.topology import ZENOH_PORT, Node, Topology
 LOCAL_ROUTER = f"tcp/127.0.0.1:{ZENOH_PORT}"
 """Every namespace's own router, on its own loopback."""
 SIM_PORT = 4000
+BLACK_BOX_MB = 200
+"""Disk each truck's black box keeps (its parts rotate every minute; the oldest go beyond this)."""
 ROOT = Path(__file__).resolve().parents[2]
 """The checkout the lab's processes run from (``python -m tools.cli`` in it)."""
 NEEDED = ("ip", "iptables", "tc")
@@ -151,7 +153,8 @@ class NetLab:
         settings = ["--settings", str(chosen)] if chosen else []
         self.spawn(truck, "controller", ["controller", "--vehicle", vehicle, *settings, *connect])
         self.spawn(truck, "plc", ["plc", "--vehicle", vehicle, "--port", ports["plc"], *connect])
-        black_box = ["record", "--out", str(self.recordings(vehicle)), "--keys", f"{vehicle}/**", *connect]
+        black_box = ["record", "--out", str(self.recordings(vehicle)), "--keys", f"{vehicle}/**", "--prefix", vehicle,
+                     "--keep-size", str(BLACK_BOX_MB), "--split-duration", "60", *connect]  # fmt: skip
         self.spawn(truck, "recorder", black_box)
 
     def start(self) -> None:
