@@ -75,6 +75,7 @@ def markdown(rows: list[dict[str, Any]], rec: Recording) -> str:
         "# Goal report",
         "",
         rec.report.describe(),
+        *(f"- {line}" for line in rec.report.merge_lines),
         "",
         "| vehicle | goal | state | tolerance (m, °) | final error (m, °; measured on) | time to goal (s) | "
         "overshoot (m) | switches | steering at rest (rad) | faults |",
@@ -120,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
         plot_goal(rec, run_, args.out / name)
         row["plot"] = name
         rows.append(row)
-    (args.out / "report.json").write_text(json.dumps({"goals": rows, "recording": rec.report.describe()}, indent=2))
+    summary = {"goals": rows, "recording": rec.report.describe(), "merged": rec.report.merge_lines}
+    (args.out / "report.json").write_text(json.dumps(summary, indent=2))
     (args.out / "report.md").write_text(markdown(rows, rec))
     print(markdown(rows, rec))
     print(f"written: {args.out / 'report.md'}, {args.out / 'report.json'} and {len(rows)} plot(s)")

@@ -8,9 +8,11 @@ Examples::
     forkfleet replay run.mcap --vehicle forklift-1 --from 10 --to 60 --save part.rrd
     forkfleet replay recordings/*.mcap --foxglove run-foxglove.mcap   # open in Foxglove
 
-Rotated parts replay as one, in order; a truncated file is recovered up to its last complete chunk, a damaged
-part (a chunk whose CRC or size does not check, a record that does not parse) is skipped with one line naming the
-file and offset, and the losses are reported. ``--from``/``--to`` are seconds from the first message.
+Rotated parts replay as one, in order; the files of several recorders (the fleet's and the trucks' black boxes) as
+one recording, each message once, with what each black box added and where the fleet's recording had gaps; a
+truncated file is recovered up to its last complete chunk, a damaged part (a chunk whose CRC or size does not check,
+a record that does not parse) is skipped with one line naming the file and offset, and the losses are reported.
+``--from``/``--to`` are seconds from the first message.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from typing import Any
 
 from schemas.keys import check_vehicle
 from tools.args import report_missing_files
-from tools.replay.fast import read_grouped
+from tools.replay.merge import read_merged
 from tools.replay.read import ReadReport
 from tools.replay.view import blueprint, collect, send
 from tools.replay.view.collect import gc_paused
@@ -46,7 +48,7 @@ def convert(
     calls for, and send; returns the read report and the number of rows sent."""
     report = ReadReport()
     with gc_paused():  # nothing here makes reference cycles, and a conversion allocates a great deal
-        fleet = collect(read_grouped(paths, report, vehicle, root), root=root, start=start, end=end, report=report)
+        fleet = collect(read_merged(paths, report, vehicle, root), root=root, start=start, end=end, report=report)
         layout = blueprint(fleet, root)
         if save is not None:
             recording.save(save, default_blueprint=layout)
@@ -122,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
     recording.disconnect()
     for line in report.damage_lines():
         print(f"forkfleet replay: damaged: {line}", file=sys.stderr)
+    for line in report.merge_lines:
+        print(f"forkfleet replay: {line}", flush=True)
     print(
         f"{report.describe()}; {rows} rows sent in {time.perf_counter() - started:.1f} s"
         + (f" to {target}" if target is not None else f" to {args.connect}"),

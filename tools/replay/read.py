@@ -50,6 +50,10 @@ class ReadReport:
     damage: list[Damage] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     """Metadata records by name (the last part's wins)."""
+    duplicates: int = 0
+    """Messages more than one recorder had, kept once (not in ``messages``)."""
+    merge_lines: list[str] = field(default_factory=list)
+    """What merging several recorders' files added, one line per recorder (``tools.replay.merge``)."""
 
     def absorb(self, name: str, framing: FrameReport) -> None:
         """What framing one file found: damage, a truncated tail, bytes lost."""
@@ -60,6 +64,8 @@ class ReadReport:
 
     def describe(self) -> str:
         text = f"{self.messages} messages from {len(self.files)} file(s)"
+        if self.merge_lines:
+            text += f" of {len(self.merge_lines) + 1} recorders, {self.duplicates} recorded twice kept once"
         if self.invalid:
             text += f", {self.invalid} flagged invalid (skipped)"
         if self.unusable:
