@@ -14,6 +14,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import datetime
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,8 @@ from mcap.reader import make_reader
 
 from tools.lab.netlab import NetLab, missing
 from tools.lab.topology import Topology
+from tools.replay.merge import read_merged
+from tools.replay.read import ReadReport
 
 WHY = missing()
 pytestmark = pytest.mark.skipif(WHY is not None, reason=WHY or "")
@@ -164,3 +167,22 @@ def test_a_partition_mid_goal_under_each_comms_loss_policy(lab: NetLab) -> None:
         (t, s) for t, s in messages(lab.recordings("fleet"), "/goal/status") if s["goal_id"] == "cut-forklift-2"
     ]
     assert any(s["state"] == "succeeded" and t > healed_at for t, s in at_fleet), "the fleet learnt it on healing"
+
+    # The recordings merged: each truck's poses through the cut come from its black box, none missing, none twice.
+    folders = [lab.recordings("fleet"), *(lab.recordings(v) for v in lab.topology.trucks)]
+    report = ReadReport()
+    merged = read_merged([p for folder in folders for p in folder.glob("*.mcap")], report)
+    print("\n".join(report.merge_lines))
+    assert not report.damage and not report.truncated, report.describe()
+    for vehicle in lab.topology.trucks:
+        stamps = [json.loads(data)["stamp"] for data in merged[f"fleet/{vehicle}/pose"].data]
+        assert len(stamps) == len(set(stamps)), f"{vehicle}: a pose twice in the merged recording"
+        through = sorted(s for s in stamps if cut_at - 1e9 <= s <= healed_at + 1e9)
+        at_fleet = sorted(f["stamp"] for _, f in messages(lab.recordings("fleet"), f"{vehicle}/pose"))
+        fleet_gap = max(b - a for a, b in pairwise(s for s in at_fleet if cut_at - 1e9 <= s <= healed_at + 1e9))
+        merged_gap = max(b - a for a, b in pairwise(through))
+        print(f"{vehicle}: longest pose gap {fleet_gap / 1e9:.2f} s in the fleet's recording, "
+              f"{merged_gap / 1e9:.2f} s merged with its black box")  # fmt: skip
+        assert fleet_gap > CUT / 2 * 1e9, "the fleet's recording had the cut's gap"
+        assert merged_gap < 0.5e9, f"{vehicle}: poses missing from the merged recording"
+        assert any(f"/{vehicle}/{vehicle} into" in line and "gap(s)" in line for line in report.merge_lines)
