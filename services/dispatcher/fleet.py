@@ -26,6 +26,11 @@ class MissionRun:
     step: int = 0
     dwell_until: float | None = None
     """Monotonic time at which the dwell at the current step ends."""
+    paused_since: float | None = None
+    """Monotonic time its truck went offline: the mission waits for it (nothing is sent, no dwell ends)."""
+    reconcile_at: float | None = None
+    """Monotonic time after the truck's return at which the dispatcher checks the truck still has the step's
+    goal (a controller restarted while offline has lost it: the step is sent again, under the same goal id)."""
 
     def goal_id(self, step: int | None = None) -> str:
         return f"{self.mission.mission_id}.{self.step if step is None else step}"[:64]
@@ -60,6 +65,15 @@ class VehicleInfo:
     pose_stamp: int | None = None
     """The last pose's own stamp (the truck's clock): how old the fleet's view is, behind a slow link."""
     mode: str = ""
+    state_goal_id: str | None = None
+    """The goal the controller's last state names (``None``: it has none)."""
+    state_time: float = -math.inf
+    offline_at: float = -math.inf
+    back_at: float = -math.inf
+    """Monotonic times (the dispatcher's clock) the truck last went offline and came back."""
+    revoke: str | None = None
+    """A goal of this truck's that went to another while it was offline: canceled when it is back, if it still
+    has it (no goal driven twice)."""
     goal_id: str | None = None
     goal_state: str | None = None
     error_position: float | None = None

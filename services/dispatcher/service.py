@@ -17,7 +17,6 @@ from typing import Any
 from schemas import (
     ActuatorFeedback,
     ControllerState,
-    DispatchReply,
     DispatchRequest,
     FleetStatus,
     Goal,
@@ -26,7 +25,6 @@ from schemas import (
     GoalStatus,
     Message,
     MessageRejected,
-    Mission,
     Pose2D,
     decode,
     now_ns,
@@ -51,19 +49,15 @@ from schemas.keys import (
 from services.common.requests import request_age_refusal
 from services.common.runtime import ServiceRuntime
 from services.dispatcher.estops import HeldEStops
-from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, MissionRun, VehicleInfo
+from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, VehicleInfo
 from services.dispatcher.heartbeat import HEARTBEAT_PERIOD, Heartbeat
+from services.dispatcher.missions import FORWARD_TIMEOUT, MissionDesk, reply
 
 log = logging.getLogger(__name__)
 TICK = 0.1
-FORWARD_TIMEOUT = 2.0
 
 
-def reply(accepted: bool, reason: str = "", **fields: Any) -> bytes:
-    return DispatchReply(stamp=now_ns(), accepted=accepted, reason=reason, **fields).to_json()
-
-
-class DispatcherService:
+class DispatcherService(MissionDesk):
     def __init__(self, runtime: ServiceRuntime, clock: Callable[[], float] = time.monotonic) -> None:
         self.runtime = runtime
         self.clock = clock
@@ -113,6 +107,8 @@ class DispatcherService:
         log.info("%s/%s %s", found.vehicle, found.service, "alive" if alive else "gone")
         if went_offline:
             self._offline(found.vehicle, found.service)
+        elif alive:
+            self._back(found.vehicle)
 
     def _vehicle(self, key: str, vehicle: str | None = None) -> VehicleInfo | None:
         """The known truck a key belongs to; None (counted) for another's message or an unknown truck."""
@@ -139,6 +135,7 @@ class DispatcherService:
         with self._lock:
             if (info := self._vehicle(key, message.vehicle)) is not None:
                 info.mode = message.mode
+                info.state_goal_id, info.state_time = message.goal_id, self.clock()
                 if info.goal_state in ("accepted", "active") and message.goal_id == info.goal_id:
                     info.error_position, info.error_heading = message.rho, message.theta_e
 
@@ -164,6 +161,8 @@ class DispatcherService:
             if message.state in ("aborted", "canceled"):
                 info.last_fault = f"goal {message.goal_id} {message.state}: {message.reason}"
             run = info.mission
+            if run is not None and message.goal_id == run.goal_id():
+                run.reconcile_at = None  # the truck said what became of the step
             if run is not None and message.goal_id == run.goal_id() and message.state in TERMINAL:
                 if message.state == "succeeded":
                     if run.dwell_until is None:  # (a status repeated after a silence starts no second dwell)
@@ -263,50 +262,6 @@ class DispatcherService:
                 self.runtime.health.reject(error.reason, key)
         return None
 
-    def handle_mission(self, payload: bytes, waited: float = 0.0) -> bytes:
-        mission = self._decode(Mission, payload, waited, "mission")
-        if isinstance(mission, bytes):
-            return mission
-        assert isinstance(mission, Mission)
-        run = MissionRun(mission)
-        try:
-            for step in range(len(mission.steps)):
-                run.goal("any", now_ns(), FORWARD_TIMEOUT, step)
-        except ValueError as error:
-            return self._refuse("invalid_mission", f"mission {mission.mission_id}: {error}")
-        first = mission.steps[0]
-        with self._lock:
-            vehicle = self._choose(mission.vehicle, first.x, first.y)
-            if isinstance(vehicle, bytes):
-                return vehicle
-            info = self.fleet.get(vehicle)
-            if not info.idle:
-                text = f"vehicle {vehicle} is busy ({info.goal_id} {info.goal_state})"
-                return self._refuse("vehicle_busy", text, vehicle=vehicle)
-            info.mission = run
-        answer = self._send_step(vehicle)
-        return reply(answer.accepted, answer.reason, vehicle=vehicle, goal_id=mission.mission_id)
-
-    def _send_step(self, vehicle: str) -> DispatchReply:
-        with self._lock:
-            info = self.fleet.get(vehicle)
-            run = info.mission
-            assert run is not None
-            run.dwell_until = None
-            try:
-                goal = run.goal(vehicle, now_ns(), FORWARD_TIMEOUT + 1.0)
-            except ValueError as error:
-                info.mission = None
-                info.last_fault = f"mission {run.mission.mission_id}: {error}"
-                self.runtime.health.reject("invalid_mission", info.last_fault)
-                return DispatchReply(stamp=now_ns(), accepted=False, reason=info.last_fault)
-        answer = decode(DispatchReply, self._forward(goal))
-        if not answer.accepted:
-            with self._lock:
-                info.mission = None
-                info.last_fault = f"mission {run.mission.mission_id} step {run.step}: {answer.reason}"
-        return answer
-
     def handle_request(self, payload: bytes, waited: float = 0.0) -> bytes:
         request = self._decode(DispatchRequest, payload, waited, "request")
         if isinstance(request, bytes):
@@ -359,10 +314,17 @@ class DispatcherService:
     # -- periodic work ---------------------------------------------------------------------------------------
     def tick(self) -> None:
         now = self.clock()
-        to_step, to_send = [], []
+        to_step, to_send, to_revoke = [], [], []
         with self._lock:
             for vehicle, info in self.fleet.vehicles.items():
                 run = info.mission
+                if not info.online:
+                    continue  # its mission and queue wait for it
+                resend, revoke = self._reconcile(info, now)
+                if resend:
+                    to_step.append(vehicle)
+                if revoke is not None:
+                    to_revoke.append((vehicle, revoke))
                 if run is not None and run.dwell_until is not None and now >= run.dwell_until:
                     if run.step + 1 < len(run.mission.steps):
                         run.step += 1
@@ -373,31 +335,10 @@ class DispatcherService:
                 if info.mission is None and info.queue and info.online and info.goal_state in (None, *TERMINAL):
                     goal = info.queue.popleft()  # sent now, on the dispatcher's own clock
                     to_send.append(goal.model_copy(update={"stamp": now_ns(), "max_age": FORWARD_TIMEOUT + 1.0}))
+        for vehicle, goal_id in to_revoke:
+            self._revoke(vehicle, goal_id)
         for vehicle in to_step:
             self._send_step(vehicle)
         for goal in to_send:
             self._forward(goal)
         self.estops.repeat(now)
-
-    def _offline(self, vehicle: str, service: str) -> None:
-        """A truck lost an onboard service (or its link): marked offline, its queue dropped, a mission that may be
-        reassigned handed to the nearest idle truck. Its goal is left as the truck last said: a truck behind a
-        rack may still be driving it, and only the truck may say how it ended (its controller repeats the goal's
-        last status when it hears the fleet again)."""
-        with self._lock:
-            info = self.fleet.get(vehicle)
-            run, info.mission = info.mission, None
-            info.queue.clear()
-            info.last_fault = f"offline: {service} lost"
-        if run is not None and run.mission.reassign:
-            step = run.mission.steps[run.step]
-            with self._lock:
-                other = self.fleet.nearest_idle(step.x, step.y, exclude={vehicle})
-                if other is not None:
-                    rest = run.mission.model_copy(update={"steps": run.mission.steps[run.step :], "vehicle": other})
-                    self.fleet.get(other).mission = MissionRun(rest)
-            if other is not None:
-                log.warning("mission %s handed from %s to %s", run.mission.mission_id, vehicle, other)
-                self._send_step(other)
-            else:
-                log.warning("mission %s failed: %s offline and no idle truck", run.mission.mission_id, vehicle)
