@@ -9,6 +9,7 @@ healed. Root only (skipped otherwise, with the reason).
 from __future__ import annotations
 
 import json
+import math
 import re
 import time
 from collections.abc import Iterator
@@ -186,3 +187,68 @@ def test_a_partition_mid_goal_under_each_comms_loss_policy(lab: NetLab) -> None:
         assert fleet_gap > CUT / 2 * 1e9, "the fleet's recording had the cut's gap"
         assert merged_gap < 0.5e9, f"{vehicle}: poses missing from the merged recording"
         assert any(f"/{vehicle}/{vehicle} into" in line and "gap(s)" in line for line in report.merge_lines)
+
+
+@pytest.fixture
+def one_truck(tmp_path: Path) -> Iterator[NetLab]:
+    topology = Topology(("forklift-1",), tag="ffr")
+    with NetLab(topology, tmp_path) as lab:
+        lab.start()
+        lab.spawn(topology.fleet, "observer", ["status", "--watch", "0.1", "--json"])
+        yield lab
+
+
+def test_fleet_and_truck_router_restarts(one_truck: NetLab) -> None:
+    """The fleet's router crashes and comes back mid-goal (the truck holds its goal without the heartbeat, then
+    finishes it); then the truck's own router does (the onboard loop loses its bus: the truck stops, its
+    services rejoin, and it drives the next goal)."""
+    lab, truck = one_truck, "forklift-1"
+    fleet = lab.topology.fleet
+    observed = lab.workdir / "logs" / "fleet-observer.log"
+
+    def last() -> dict[str, Any]:
+        seen = views(observed) if observed.exists() else []
+        return seen[-1].vehicles.get(truck, {}) if seen else {}
+
+    def ended(goal_id: str) -> str | None:
+        view = last()
+        state = view.get("goal_state")
+        return state if view.get("goal_id") == goal_id and state in ("succeeded", "aborted", "canceled") else None
+
+    def drive(goal_id: str, pose: str) -> None:
+        sent = lab.cli(fleet, ["goal", truck, pose, "--id", goal_id, "--controller", "robust"])
+        assert sent.returncode == 0, sent.stdout + sent.stderr
+
+    def back_after(since: int) -> float | None:
+        """s after ``since`` at which the dispatcher had seen every onboard service come back (None: not yet)."""
+        marks = liveliness_marks(lab.workdir / "logs" / "fleet-dispatcher.log")
+        firsts = [
+            min((t for t, v, s, alive in marks if v == truck and s == service and alive and t > since), default=None)
+            for service in ("localisation", "controller", "plc")
+        ]
+        return None if None in firsts else (max(t for t in firsts if t is not None) - since) / 1e9
+
+    wait_for(lambda: last().get("online") and last().get("pose") is not None, 60, "the truck online with a pose")
+    drive("across-fleet-restart", "--pose=6,0,0")
+    time.sleep(3.0)
+    killed = time.time_ns()
+    lab.restart("fleet/router", down=0.5)
+    wait_for(lambda: ended("across-fleet-restart"), 60, "the goal to end at the fleet server")
+    assert ended("across-fleet-restart") == "succeeded"
+    print(f"fleet router restart: the truck back at the dispatcher {back_after(killed) or math.nan:.2f} s after")
+
+    drive("across-truck-restart", "--pose=0,0,0")
+    time.sleep(3.0)
+    killed = time.time_ns()
+    lab.restart(f"{truck}/router", down=0.5)
+    wait_for(lambda: last().get("online") and back_after(killed) is not None, 30, "the truck's services back")
+    wait_for(lambda: ended("across-truck-restart"), 60, "the goal to end")
+    print(f"truck router restart: back {back_after(killed) or math.nan:.2f} s after; its goal "
+          f"{ended('across-truck-restart')}: {last().get('last_fault')}")  # fmt: skip
+    drive("after-truck-restart", "--pose=2,1,0")
+    wait_for(lambda: ended("after-truck-restart"), 60, "the goal after the restart to end")
+    assert ended("after-truck-restart") == "succeeded"
+    assert not lab.dead(), lab.dead()
+    lab.close()  # the black box finishes its files
+    feedback = messages(lab.recordings(truck), "/feedback")
+    assert any(f["v_setpoint"] == 0.0 for t, f in feedback if killed < t < killed + 5e9), "it stopped"

@@ -70,6 +70,8 @@ class NetLab:
     starts: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     """Where a truck's simulator starts it (x, y, θ); default (0, 3 (i − 1), 0) for truck i."""
     processes: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
+    commands: dict[str, tuple[Node, list[str], str]] = field(default_factory=dict)
+    """How each process was started (``restart`` starts it again)."""
 
     def __enter__(self) -> NetLab:
         if (why := missing()) is not None:
@@ -117,7 +119,19 @@ class NetLab:
         )
         log.close()
         self.processes[key] = proc
+        self.commands[key] = (node, args, module)
         return proc
+
+    def restart(self, key: str, sig: int = signal.SIGKILL, down: float = 0.0) -> None:
+        """Kill one process (``fleet/router``, ``forklift-1/router``, …; SIGKILL: a crash), wait ``down`` s and
+        start it again as it was started."""
+        proc = self.processes[key]
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        proc.wait(10.0)
+        time.sleep(down)
+        node, args, module = self.commands[key]
+        self.spawn(node, key.split("/", 1)[1], args, module)
 
     def cli(self, node: Node, args: list[str], timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
         """Run ``forkfleet ARGS`` in ``node``'s namespace and wait for it (an operator at that node)."""
