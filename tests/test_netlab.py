@@ -178,9 +178,9 @@ def test_a_partition_mid_goal_under_each_comms_loss_policy(lab: NetLab) -> None:
     for vehicle in lab.topology.trucks:
         stamps = [json.loads(data)["stamp"] for data in merged[f"fleet/{vehicle}/pose"].data]
         assert len(stamps) == len(set(stamps)), f"{vehicle}: a pose twice in the merged recording"
-        through = sorted(s for s in stamps if cut_at - 1e9 <= s <= healed_at + 1e9)
+        through = sorted(s for s in stamps if cut_at - 1e9 <= s <= healed_at + 5e9)
         at_fleet = sorted(f["stamp"] for _, f in messages(lab.recordings("fleet"), f"{vehicle}/pose"))
-        fleet_gap = max(b - a for a, b in pairwise(s for s in at_fleet if cut_at - 1e9 <= s <= healed_at + 1e9))
+        fleet_gap = max(b - a for a, b in pairwise(s for s in at_fleet if cut_at - 1e9 <= s <= healed_at + 5e9))
         merged_gap = max(b - a for a, b in pairwise(through))
         print(f"{vehicle}: longest pose gap {fleet_gap / 1e9:.2f} s in the fleet's recording, "
               f"{merged_gap / 1e9:.2f} s merged with its black box")  # fmt: skip
@@ -252,3 +252,51 @@ def test_fleet_and_truck_router_restarts(one_truck: NetLab) -> None:
     lab.close()  # the black box finishes its files
     feedback = messages(lab.recordings(truck), "/feedback")
     assert any(f["v_setpoint"] == 0.0 for t, f in feedback if killed < t < killed + 5e9), "it stopped"
+
+
+def test_a_lossy_link_and_a_slow_link_for_30_s_each_with_goals(one_truck: NetLab) -> None:
+    """20 % loss each way, then 64 kbit/s each way, 30 s each, a goal driven through each. The fleet's final view
+    of each goal is the truck's own, no goal is accepted twice, and the fleet's view says how old its pose is."""
+    lab, truck = one_truck, "forklift-1"
+    fleet = lab.topology.fleet
+    observed = lab.workdir / "logs" / "fleet-observer.log"
+
+    def last() -> dict[str, Any]:
+        seen = views(observed) if observed.exists() else []
+        return seen[-1].vehicles.get(truck, {}) if seen else {}
+
+    wait_for(lambda: last().get("online") and last().get("pose") is not None, 60, "the truck online with a pose")
+    finals: dict[str, dict[str, Any]] = {}
+    for impairment, goal_id, pose in (
+        ("loss", "through-loss", "--pose=6,0,0"),
+        ("rate", "through-64k", "--pose=0,0,0"),
+    ):
+        began = time.time_ns()
+        lab.loss(truck, 0.2) if impairment == "loss" else lab.rate(truck, 64)
+        sent = lab.cli(fleet, ["goal", truck, pose, "--id", goal_id, "--controller", "robust"])
+        assert sent.returncode == 0, sent.stdout + sent.stderr
+        time.sleep(30.0)
+        ended = time.time_ns()
+        lab.heal(truck)
+
+        def done(goal_id: str = goal_id) -> bool:
+            return last().get("goal_id") == goal_id and last().get("goal_state") in ("succeeded", "aborted")
+
+        wait_for(done, 40, f"{goal_id} to end at the fleet server")
+        finals[goal_id] = last()
+        during = [v for v in views(observed) if began < v.stamp < ended and truck in v.vehicles]
+        stamped = [v for v in during if v.vehicles[truck]["pose_stamp"]]
+        ages = sorted((v.stamp - v.vehicles[truck]["pose_stamp"]) / 1e9 for v in stamped)
+        assert ages, "the fleet's view carries its pose's stamp"
+        offline = sum(1 for v in during if not v.vehicles[truck]["online"])
+        print(f"{impairment}: {len(during)} views, offline in {offline}; the pose they showed was "
+              f"{ages[len(ages) // 2]:.2f} s old (median), {ages[-1]:.2f} s at most, by its stamp")  # fmt: skip
+    assert not lab.dead(), lab.dead()
+    lab.close()
+    onboard = [s for _, s in messages(lab.recordings(truck), "/goal/status")]
+    for goal_id, view in finals.items():
+        own = [s for s in onboard if s["goal_id"] == goal_id]
+        assert sum(s["state"] == "accepted" for s in own) == 1, f"{goal_id} accepted once"
+        final = next(s for s in reversed(own) if s["state"] in ("succeeded", "aborted"))
+        assert (view["goal_state"], view["error_position"]) == (final["state"], final["error_position"]), goal_id
+        assert final["state"] == "succeeded", final

@@ -22,7 +22,13 @@ import threading
 from pathlib import Path
 from types import FrameType
 
-from services.common.zenoh_config import DEFAULT_ENDPOINT, WIFI_LINK, apply_queue_defaults, parse_override
+from services.common.zenoh_config import (
+    DEFAULT_ENDPOINT,
+    WIFI_LINK,
+    apply_queue_defaults,
+    parse_override,
+    uplink_downsampling,
+)
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +55,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--wifi",
         action="store_true",
         help="link settings for a truck's Wi-Fi: a dead link seen in 1 s, reconnects every 0.25-1 s",
+    )
+    parser.add_argument(
+        "--uplink",
+        metavar="IFACE",
+        help="a truck's router: thin its high-rate topics (pose, state, cmd, feedback, truth) to 2 Hz where they "
+        "leave on IFACE, its Wi-Fi to the fleet (the onboard loop on loopback is untouched)",
     )
     parser.add_argument(
         "--cfg", action="append", default=[], type=parse_override, metavar="KEY:JSON5", help="override (repeatable)"
@@ -82,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
     if args.connect:
         config.insert_json5("connect/endpoints", json.dumps(args.connect))
     config.insert_json5("scouting/multicast/enabled", "false")
-    for key, value in [*(WIFI_LINK if args.wifi else ()), *args.cfg]:
+    uplink = [("downsampling", uplink_downsampling(args.uplink))] if args.uplink else []
+    for key, value in [*(WIFI_LINK if args.wifi else ()), *uplink, *args.cfg]:
         try:
             config.insert_json5(key, value)
         except zenoh.ZError as error:

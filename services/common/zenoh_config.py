@@ -98,6 +98,20 @@ def apply_queue_defaults(config: Any) -> None:
     config.insert_json5("transport/link/tx/queue/size/data", str(DATA_QUEUE_BATCHES))
 
 
+UPLINK_RATES: dict[str, float] = {"pose": 2.0, "truth": 2.0, "state": 2.0, "cmd": 2.0, "feedback": 2.0}
+"""Hz at most of a truck's high-rate topics that cross its Wi-Fi to the fleet (``forkfleet router --uplink``):
+enough for the fleet's view and dispatching, a few tens of kbit/s in all. The truck's black box keeps them at full
+rate, and replay merges the two. Goal statuses, health, liveliness, e-stops and queries are not thinned."""
+
+
+def uplink_downsampling(interface: str, root: str = "*") -> str:
+    """The Zenoh ``downsampling`` setting that thins ``UPLINK_RATES``'s topics leaving on ``interface``."""
+    rules = [{"key_expr": f"{root}/*/{name}", "freq": freq} for name, freq in UPLINK_RATES.items()]
+    return json.dumps(
+        [{"id": "uplink", "interfaces": [interface], "flows": ["egress"], "messages": ["put"], "rules": rules}]
+    )
+
+
 WIFI_LINK: tuple[tuple[str, str], ...] = (
     ("transport/link/tx/lease", "1000"),
     ("transport/link/tx/keep_alive", "4"),

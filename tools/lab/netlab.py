@@ -69,6 +69,8 @@ class NetLab:
     """... or for one truck."""
     starts: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     """Where a truck's simulator starts it (x, y, θ); default (0, 3 (i − 1), 0) for truck i."""
+    uplink: bool = True
+    """Thin the trucks' high-rate topics to the fleet (``forkfleet router --uplink eth0``)."""
     processes: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
     commands: dict[str, tuple[Node, list[str], str]] = field(default_factory=dict)
     """How each process was started (``restart`` starts it again)."""
@@ -153,7 +155,8 @@ class NetLab:
     def start_truck(self, vehicle: str) -> None:
         truck, fleet = self.topology.truck(vehicle), self.topology.fleet
         connect = ["--connect", LOCAL_ROUTER]
-        self.spawn(truck, "router", ["router", "--wifi", "--listen", LOCAL_ROUTER, "--connect", fleet.router])
+        router = ["router", "--wifi", "--listen", LOCAL_ROUTER, "--connect", fleet.router]
+        self.spawn(truck, "router", [*router, *(["--uplink", "eth0"] if self.uplink else [])])
         start = self.starts.get(vehicle, (0.0, 3.0 * self.topology.trucks.index(vehicle), 0.0))
         scenario = self.workdir / f"{vehicle}-scenario.json"
         scenario.write_text(json.dumps({"vehicles": [{"vehicle": vehicle, "start": list(start)}]}))
