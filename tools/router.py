@@ -6,7 +6,7 @@ Examples::
     forkfleet router --listen tcp/0.0.0.0:7447
     forkfleet router --secure security                 # security/router.json5: TLS only, the fleet's ACL
     forkfleet router --secure security --listen tls/127.0.0.1:7447
-    forkfleet router --wifi --listen tcp/127.0.0.1:7447 --connect tcp/10.0.0.1:7447   # a truck's own router
+    forkfleet router --wifi --uplink wlan0 --listen tcp/127.0.0.1:7447 --connect tcp/10.0.0.1:7447   # a truck's own
 
 With ``--config`` or ``--secure`` the file's listen endpoints stand unless ``--listen`` is given.
 """
