@@ -3,11 +3,13 @@ in a test session) and the real dispatcher process on a real router."""
 
 from __future__ import annotations
 
+import itertools
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
-from schemas import DispatchReply, FleetHeartbeat, FleetStatus, Goal, GoalReply, Pose2D, decode, now_ns
+from schemas import DispatchReply, FleetHeartbeat, FleetStatus, Goal, GoalReply, GoalStatus, Pose2D, decode, now_ns
 from services.dispatcher.service import FORWARD_TIMEOUT
 from tests.conftest import Process, wait_for
 
@@ -80,3 +82,48 @@ def test_a_goal_forwarded_to_a_truck_expires_when_the_dispatcher_stops_waiting(
     assert len(set(beats)) >= 5 and beats == sorted(beats), "the dispatcher beats the fleet heartbeat"
     queryable.undeclare()
     heartbeat.undeclare()
+
+
+def test_the_heartbeat_beats_on_while_a_queued_goal_waits_for_a_silent_truck(
+    router: str, spawn: Callable[..., Process], zsession: Any
+) -> None:
+    """A queued goal is sent when the truck's goal ends; the truck does not answer (its link is dying). Waiting
+    for it (up to the forward timeout) must not stop the heartbeat, or every truck of the fleet would stop."""
+    silent = threading.Event()
+    held: list[Any] = []
+
+    def on_goal(query: Any) -> None:
+        goal = decode(Goal, query.payload.to_bytes())
+        if silent.is_set():
+            held.append(query)
+            return
+        query.reply(query.key_expr, GoalReply(stamp=now_ns(), goal_id=goal.goal_id, accepted=True).to_json())
+
+    tokens = [
+        zsession.liveliness().declare_token(f"fleet/{TRUCK}/alive/{s}") for s in ("localisation", "controller", "plc")
+    ]
+    queryable = zsession.declare_queryable(f"fleet/{TRUCK}/goal", on_goal)
+    beats: list[float] = []
+    heartbeat = zsession.declare_subscriber("fleet/_/heartbeat", lambda sample: beats.append(time.monotonic()))
+    spawn("dispatcher", "--connect", router)
+    wait_for(lambda: len(beats) >= 3, 20, "heartbeats")
+
+    def dispatch(goal_id: str, queue: str) -> DispatchReply:
+        goal = Goal(stamp=now_ns(), goal_id=goal_id, vehicle=TRUCK, x=1.0, y=0.0, theta=0.0, queue=queue)  # type: ignore[arg-type]
+        replies = [r for r in zsession.get("fleet/_/dispatcher/goal", payload=goal.to_json(), timeout=10.0) if r.ok]
+        return decode(DispatchReply, replies[0].ok.payload.to_bytes())
+
+    wait_for(lambda: dispatch("first", "replace").accepted, 20, "the first goal accepted")
+    assert "queued" in dispatch("second", "enqueue").reason
+    silent.set()
+    began = time.monotonic()
+    done = GoalStatus(stamp=now_ns(), vehicle=TRUCK, goal_id="first", state="succeeded")
+    zsession.put(f"fleet/{TRUCK}/goal/status", done.to_json())
+    wait_for(lambda: held, 10, "the queued goal sent to the silent truck")
+    time.sleep(FORWARD_TIMEOUT + 0.5)
+    gaps = [b - a for a, b in itertools.pairwise([began, *(t for t in beats if t >= began), time.monotonic()])]
+    assert max(gaps) < 1.0, f"the heartbeat paused {max(gaps):.2f} s"
+    queryable.undeclare()
+    heartbeat.undeclare()
+    for token in tokens:
+        token.undeclare()

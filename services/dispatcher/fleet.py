@@ -81,6 +81,8 @@ class VehicleInfo:
     last_fault: str = ""
     estop_holds: list[str] = field(default_factory=list)
     queue: deque[Goal] = field(default_factory=deque)
+    sending: bool = False
+    """A goal from the queue is on its way to the truck (the next is sent once it is answered)."""
     mission: MissionRun | None = None
     since: int | None = None
     """When the truck last came online or went offline (the dispatcher's wall clock, ns)."""

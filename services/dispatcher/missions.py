@@ -49,6 +49,9 @@ class MissionDesk:
     def _choose(self, target: str, x: float, y: float) -> str | bytes:
         raise NotImplementedError
 
+    def later(self, send: Callable[[], object]) -> None:
+        raise NotImplementedError
+
     def _reconcile(self, info: VehicleInfo, now: float) -> tuple[bool, str | None]:
         """Under the lock, each tick of a truck that is online: whether its mission's step must be sent again (its
         controller, heard since the truck came back, does not hold it), and a goal to cancel on it."""
@@ -138,7 +141,7 @@ class MissionDesk:
                 info.last_fault += f"; mission {run.mission.mission_id} paused at step {run.step}"
         if other is not None:
             log.warning("mission %s handed from %s to %s", run.mission.mission_id, vehicle, other)
-            self._send_step(other)
+            self.later(lambda: self._send_step(other))  # not on the liveliness callback's thread
         else:
             log.warning("mission %s paused: %s offline", run.mission.mission_id, vehicle)
 

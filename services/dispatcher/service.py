@@ -9,9 +9,11 @@ Every refusal is counted in ``Health``; every state it keeps per truck is bounde
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 from schemas import (
@@ -65,6 +67,9 @@ class DispatcherService(MissionDesk):
         self.estops = HeldEStops(lambda vehicle, message: self.runtime.publish(ESTOP, message, vehicle=vehicle))
         self.heartbeat = Heartbeat(lambda message: self.runtime.publish(HEARTBEAT, message, vehicle=FLEET_WIDE))
         self._lock = threading.RLock()
+        self._outbox: queue.Queue[Callable[[], object]] | None = None
+        """Goals and cancels to send, by the sender thread (``later``): waiting for a truck's answer (up to
+        ``FORWARD_TIMEOUT``) must hold up neither the heartbeat nor a Zenoh callback."""
 
     # -- wiring ------------------------------------------------------------------------------------------------
     def run(self) -> None:
@@ -78,6 +83,8 @@ class DispatcherService(MissionDesk):
         rt.serve_queries(rt.key(DISPATCH_MISSION, "_"), self.handle_mission)
         rt.serve_queries(rt.key(DISPATCH_REQUEST, "_"), self.handle_request)
         rt.serve_queries(rt.key(DISPATCH_STATUS, "_"), self.handle_status)
+        self._outbox = queue.Queue()
+        threading.Thread(target=self._send_later, name="dispatcher-sender", daemon=True).start()
         rt.announce()  # alive once its queries are served
         log.info("dispatcher ready on %s/_/dispatcher/*", rt.root)
         while not rt.stop_event.wait(min(TICK, HEARTBEAT_PERIOD)):
@@ -87,6 +94,33 @@ class DispatcherService(MissionDesk):
             except Exception:  # one bad step must not end the dispatcher (and the e-stops it holds)
                 self.runtime.health.reject("tick_error", "see the log")
                 log.exception("dispatcher: periodic work failed")
+
+    def _send_queued(self, goal: Goal) -> None:
+        try:
+            self._forward(goal)
+        finally:
+            with self._lock:
+                self.fleet.get(goal.vehicle).sending = False
+
+    def later(self, send: Callable[[], object]) -> None:
+        """Send on the sender thread, in order (at once, on the caller's thread, before ``run``: in tests)."""
+        if self._outbox is None:
+            send()
+        else:
+            self._outbox.put(send)
+
+    def _send_later(self) -> None:
+        assert self._outbox is not None
+        while not self.runtime.stop_event.is_set():
+            try:
+                send = self._outbox.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                send()
+            except Exception:  # one failed send must not end the sender
+                self.runtime.health.reject("send_error", "see the log")
+                log.exception("dispatcher: sending failed")
 
     def _refuse(self, counter: str, text: str, **fields: Any) -> bytes:
         """A refusal: counted by ``counter`` in Health, the reason in the reply."""
@@ -332,13 +366,15 @@ class DispatcherService(MissionDesk):
                     else:
                         log.info("mission %s done on %s", run.mission.mission_id, vehicle)
                         info.mission = None
-                if info.mission is None and info.queue and info.online and info.goal_state in (None, *TERMINAL):
+                free = info.goal_state in (None, *TERMINAL) and not info.sending
+                if info.mission is None and info.queue and info.online and free:
                     goal = info.queue.popleft()  # sent now, on the dispatcher's own clock
+                    info.sending = True  # one at a time: the next waits for this one's answer
                     to_send.append(goal.model_copy(update={"stamp": now_ns(), "max_age": FORWARD_TIMEOUT + 1.0}))
         for vehicle, goal_id in to_revoke:
-            self._revoke(vehicle, goal_id)
+            self.later(partial(self._revoke, vehicle, goal_id))
         for vehicle in to_step:
-            self._send_step(vehicle)
+            self.later(partial(self._send_step, vehicle))
         for goal in to_send:
-            self._forward(goal)
+            self.later(partial(self._send_queued, goal))
         self.estops.repeat(now)
