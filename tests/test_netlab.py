@@ -1,9 +1,10 @@
 """The fleet across hosts: real network namespaces, a router per truck, the truck links cut like a Wi-Fi dropout.
 
-Two trucks in their own namespaces (each: router, simulator, localisation, controller, plc, black-box recorder)
-and a fleet server (router, dispatcher, recorder). forklift-1 runs the default comms-loss policy (stop after 1 s
-without the fleet heartbeat), forklift-2 the ``continue`` policy. Both links are cut mid-goal for 8 s, then
-healed. Root only (skipped otherwise, with the reason).
+Three trucks in their own namespaces (each: router, simulator, localisation, controller, plc, black-box
+recorder) and a fleet server (router, dispatcher, recorder). forklift-1 runs the default comms-loss policy (stop
+after 1 s without the fleet heartbeat), forklift-2 the ``continue`` policy; their links are cut mid-goal for 8 s,
+then healed, while forklift-3 drives on a link left alone. Then router restarts, loss and a slow link, one truck.
+Root only (skipped otherwise, with the reason).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ pytestmark = pytest.mark.skipif(WHY is not None, reason=WHY or "")
 TIMEOUT = 1.0
 """The comms-loss timeout both trucks run with (the default)."""
 CUT = 8.0
+CUT_TRUCKS = ("forklift-1", "forklift-2")
 
 
 @dataclass
@@ -87,7 +89,7 @@ def wait_for(predicate: Any, timeout: float, what: str) -> None:
 @pytest.fixture
 def lab(tmp_path: Path) -> Iterator[NetLab]:
     (tmp_path / "continue.json").write_text(json.dumps({"comms_loss": {"policy": "continue"}}))
-    topology = Topology(("forklift-1", "forklift-2"), tag="fft")
+    topology = Topology(("forklift-1", "forklift-2", "forklift-3"), tag="fft")
     with NetLab(topology, tmp_path, truck_settings={"forklift-2": tmp_path / "continue.json"}) as lab:
         lab.start()
         lab.spawn(topology.fleet, "observer", ["status", "--watch", "0.1", "--json"])
@@ -105,17 +107,21 @@ def test_a_partition_mid_goal_under_each_comms_loss_policy(lab: NetLab) -> None:
             for v in lab.topology.trucks
         )
 
-    wait_for(online, 60, "both trucks online with a pose at the fleet server")
-    for vehicle, pose in (("forklift-1", "--pose=8,0,0"), ("forklift-2", "--pose=3,3,0")):
+    wait_for(online, 60, "every truck online with a pose at the fleet server")
+    for vehicle, pose in (
+        ("forklift-1", "--pose=8,0,0"),
+        ("forklift-2", "--pose=3,3,0"),
+        ("forklift-3", "--pose=4,6,0"),
+    ):
         sent = lab.cli(fleet, ["goal", vehicle, pose, "--id", f"cut-{vehicle}", "--controller", "robust"])
         assert sent.returncode == 0, sent.stdout + sent.stderr
     time.sleep(3.0)
     cut_at = time.time_ns()
-    for vehicle in lab.topology.trucks:
+    for vehicle in CUT_TRUCKS:
         lab.cut(vehicle)
     time.sleep(CUT)
     healed_at = time.time_ns()
-    for vehicle in lab.topology.trucks:
+    for vehicle in CUT_TRUCKS:
         lab.heal(vehicle)
 
     def final(vehicle: str) -> str | None:
@@ -123,16 +129,21 @@ def test_a_partition_mid_goal_under_each_comms_loss_policy(lab: NetLab) -> None:
         state = last.get("goal_state")
         return state if last.get("goal_id") == f"cut-{vehicle}" and state in ("succeeded", "aborted") else None
 
-    wait_for(lambda: final("forklift-1") and final("forklift-2"), 40, "both goals to end at the fleet server")
-    assert final("forklift-1") == "succeeded" and final("forklift-2") == "succeeded"
+    wait_for(lambda: all(final(v) for v in lab.topology.trucks), 40, "every goal to end at the fleet server")
+    assert [final(v) for v in lab.topology.trucks] == ["succeeded"] * 3
     assert not lab.dead(), lab.dead()
     lab.close()  # the recorders finish their files
 
     seen = views(observed)
     unanswered = [line for line in observed.read_text().splitlines() if not line.startswith("{")]
     print(f"operator's status queries: {len(seen)} answered, {len(unanswered)} unanswered within 3 s")
+    # forklift-3, never cut, stays in the fleet's view throughout (a dead link must not hold up the others').
+    third = [(v.stamp, v.vehicles["forklift-3"]) for v in seen if cut_at < v.stamp < healed_at]
+    assert third and all(s["online"] for _, s in third), "forklift-3 shown offline while others were cut"
+    ages = [(stamp - s["pose_stamp"]) / 1e9 for stamp, s in third if s["pose_stamp"]]
+    print(f"forklift-3 (not cut): {len(third)} views during the cut, its pose {max(ages):.2f} s old at most")
     marks = liveliness_marks(lab.workdir / "logs" / "fleet-dispatcher.log")
-    for vehicle in lab.topology.trucks:
+    for vehicle in CUT_TRUCKS:
         # When the dispatcher saw the truck's services go and come back (its own log: an operator's view of it
         # may come later, or not at all while a link is dying).
         gone = min(t for t, v, _, alive in marks if v == vehicle and not alive and t > cut_at)
@@ -175,7 +186,7 @@ def test_a_partition_mid_goal_under_each_comms_loss_policy(lab: NetLab) -> None:
     merged = read_merged([p for folder in folders for p in folder.glob("*.mcap")], report)
     print("\n".join(report.merge_lines))
     assert not report.damage and not report.truncated, report.describe()
-    for vehicle in lab.topology.trucks:
+    for vehicle in CUT_TRUCKS:
         stamps = [json.loads(data)["stamp"] for data in merged[f"fleet/{vehicle}/pose"].data]
         assert len(stamps) == len(set(stamps)), f"{vehicle}: a pose twice in the merged recording"
         through = sorted(s for s in stamps if cut_at - 1e9 <= s <= healed_at + 5e9)
