@@ -116,12 +116,9 @@ WIFI_LINK: tuple[tuple[str, str], ...] = (
     ("transport/link/tx/lease", "1000"),
     ("transport/link/tx/keep_alive", "4"),
     ("connect/retry", "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 1.5}"),
-    ("transport/link/tx/queue/congestion_control/block/wait_before_close", "1000000"),
 )
 """A router on a link that drops out (a truck's Wi-Fi): the link is declared dead after 1 s without traffic
-(keep-alives every 250 ms, so a lost few do not kill it), a lost connection is retried every 0.25–1 s, and a
-message that must not be dropped (a declaration, a reply) waits at most 1 s for room on a link before the link
-is closed (Zenoh's default, 5 s, let one dead truck's link hold up the fleet router for seconds). With
+(keep-alives every 250 ms, so a lost few do not kill it), and a lost connection is retried every 0.25–1 s. With
 Zenoh's defaults (a 10 s lease, retries backing off to 4 s) the fleet sees a truck go 10 s late and back up to
 4 s late; set on both ends of the link (the fleet's router and each truck's). A connection begun during a dropout
 also waits on the kernel's SYN retransmissions, which back off after the first few: docs/site.md says which
