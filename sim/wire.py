@@ -1,9 +1,9 @@
 """A faulty wire in front of a serial device server: a TCP relay whose replies can be held back, and whose port
 can vanish and return, for fault injection at the byte level (whatever the device's own emulator does).
 
-``client ──► relay ──► device`` is passed at once; ``device ──► relay ──► client`` is held ``reply_delay``
-seconds (each chunk keeps its place in the stream). ``stop()`` closes the port and every connection, as a device
-server that loses power; ``start()`` brings it back on the same port.
+``client ──► relay ──► device`` is held ``request_delay`` seconds (0: passed at once); ``device ──► relay ──►
+client`` is held ``reply_delay`` seconds (each chunk keeps its place in the stream). ``stop()`` closes the port and
+every connection, as a device server that loses power; ``start()`` brings it back on the same port.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ class FaultyWire:
         self.upstream = upstream
         self.host, self.port = host, port
         self.reply_delay = 0.0
+        self.request_delay = 0.0
         self._listener: socket.socket | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -90,27 +91,41 @@ class FaultyWire:
             self._spawn(self._pump, client, device, False)
             self._spawn(self._pump, device, client, True)
 
-    def _pump(self, source: socket.socket, target: socket.socket, delayed: bool) -> None:
-        """Bytes from ``source`` to ``target``; replies held ``reply_delay`` (read when each chunk arrives)."""
+    def _send(self, target: socket.socket, data: bytes) -> None:
+        """All of ``data``, however long the far side takes (a rate-limited link): a send that times out is
+        tried again with what is left, not given up."""
+        view = memoryview(data)
+        while view and not self._stop.is_set():
+            try:
+                view = view[target.send(view) :]
+            except TimeoutError:
+                continue
+
+    def _pump(self, source: socket.socket, target: socket.socket, reply: bool) -> None:
+        """Bytes from ``source`` to ``target``, held ``reply_delay`` (replies) or ``request_delay`` (requests), as it
+        is when each chunk arrives."""
         held: list[tuple[float, int, bytes]] = []
-        order = 0
+        order, last_due = 0, 0.0
         with contextlib.suppress(OSError):
             while not self._stop.is_set():
                 now = time.monotonic()
                 while held and held[0][0] <= now:
-                    target.sendall(heapq.heappop(held)[2])
+                    self._send(target, heapq.heappop(held)[2])
                 try:
                     data = source.recv(4096)
                 except TimeoutError:
                     continue
                 if not data:
                     break
-                if delayed and self.reply_delay > 0:
+                delay = self.reply_delay if reply else self.request_delay
+                if delay > 0 or held:  # (behind held bytes even when the delay has just been lifted)
                     order += 1
-                    heapq.heappush(held, (time.monotonic() + self.reply_delay, order, data))
+                    due = max(time.monotonic() + delay, last_due)
+                    last_due = due  # never before a chunk held earlier: the stream keeps its order
+                    heapq.heappush(held, (due, order, data))
                     source.settimeout(0.005)  # wake to send what falls due
                 else:
-                    target.sendall(data)
+                    self._send(target, data)
         for sock in (source, target):
             with contextlib.suppress(OSError):
                 sock.shutdown(socket.SHUT_RDWR)

@@ -311,3 +311,44 @@ def test_a_lossy_link_and_a_slow_link_for_30_s_each_with_goals(one_truck: NetLab
         final = next(s for s in reversed(own) if s["state"] in ("succeeded", "aborted"))
         assert (view["goal_state"], view["error_position"]) == (final["state"], final["error_position"]), goal_id
         assert final["state"] == "succeeded", final
+
+
+def test_a_delayed_link(tmp_path: Path) -> None:
+    """250 ms each way through the lab's relay (the kernel has no netem): the truck stays online, drives its goal,
+    and the fleet's view says by the pose's own stamp that what it shows is that much older."""
+    topology = Topology(("forklift-1",), tag="ffd")
+    truck = "forklift-1"
+    with NetLab(topology, tmp_path, delay_relay=True) as lab:
+        lab.start()
+        lab.spawn(topology.fleet, "observer", ["status", "--watch", "0.1", "--json"])
+        observed = lab.workdir / "logs" / "fleet-observer.log"
+
+        def last() -> dict[str, Any]:
+            seen = views(observed) if observed.exists() else []
+            return seen[-1].vehicles.get(truck, {}) if seen else {}
+
+        def ages(since: int, until: int) -> list[float]:
+            during = [v.vehicles[truck] for v in views(observed) if since < v.stamp < until and truck in v.vehicles]
+            assert during and all(s["online"] for s in during), "the truck shown offline"
+            return sorted((v.stamp - v.vehicles[truck]["pose_stamp"]) / 1e9 for v in views(observed)
+                          if since < v.stamp < until and v.vehicles.get(truck, {}).get("pose_stamp"))  # fmt: skip
+
+        wait_for(lambda: last().get("online") and last().get("pose") is not None, 60, "the truck online with a pose")
+        began = time.time_ns()
+        time.sleep(5.0)
+        undisturbed = ages(began, time.time_ns())
+        lab.delay(truck, 250)
+        delayed_at = time.time_ns()
+        sent = lab.cli(
+            topology.fleet, ["goal", truck, "--pose=4,0,0", "--id", "through-delay", "--controller", "robust"]
+        )
+        assert sent.returncode == 0, sent.stdout + sent.stderr
+        time.sleep(15.0)
+        delayed = ages(delayed_at + 2e9, time.time_ns())
+        lab.heal(truck)
+        wait_for(lambda: last().get("goal_id") == "through-delay" and last().get("goal_state") == "succeeded", 40,
+                 "the goal to succeed")  # fmt: skip
+        median = [a[len(a) // 2] for a in (undisturbed, delayed)]
+        print(f"delay 250 ms each way: the fleet's pose {median[1]:.2f} s old (median), {median[0]:.2f} s undisturbed")
+        assert median[1] > median[0] + 0.2, "the delay shows in the view's age by stamp"
+        assert not lab.dead(), lab.dead()

@@ -10,6 +10,7 @@ Examples::
     forkfleet lab cut forklift-2                      # a full partition of the truck's link
     forkfleet lab loss forklift-2 20                  # 20 % of the packets lost, each way
     forkfleet lab rate forklift-2 64                  # 64 kbit/s each way
+    forkfleet lab delay forklift-2 150                # 150 ms each way (with `up --delay-relay`)
     forkfleet lab heal forklift-2                     # all of it lifted
     forkfleet lab down                                # remove a lab left behind by a killed ``up``
 
@@ -30,7 +31,7 @@ from pathlib import Path
 from types import FrameType
 
 from tools.args import positive_float, positive_int
-from tools.lab.netlab import ROOT, LabError, NetLab, in_namespace, missing, run_commands
+from tools.lab.netlab import ROOT, LabError, NetLab, in_namespace, missing, run_commands, set_delay
 from tools.lab.topology import Topology
 
 STATE_DIR = Path("/run/forkfleet")
@@ -46,6 +47,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     up.add_argument("--trucks", type=positive_int, default=2, help="trucks, forklift-1 … forklift-N (default 2)")
     up.add_argument("--dir", type=Path, default=Path("lab"), help="logs and recordings (default ./lab)")
     up.add_argument("--settings", type=Path, help="controller settings for every truck (e.g. the comms-loss policy)")
+    up.add_argument(
+        "--delay-relay", action="store_true", help="route each truck through a relay on the fleet server (`delay`)"
+    )
     for name, text in (("cut", "drop everything on a truck's link"), ("heal", "lift a cut, a loss or a rate")):
         actions.add_parser(name, help=text).add_argument("truck")
     loss = actions.add_parser("loss", help="drop a share of a truck's packets, each way")
@@ -54,6 +58,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     rate = actions.add_parser("rate", help="limit a truck's link, each way")
     rate.add_argument("truck")
     rate.add_argument("kbit", type=positive_float, help="kbit/s")
+    delay = actions.add_parser("delay", help="hold a truck's traffic each way (needs `up --delay-relay`)")
+    delay.add_argument("truck")
+    delay.add_argument("ms", type=float, help="one-way delay, ms (0: none)")
     run_in = actions.add_parser("exec", help="run a forkfleet command in a node's namespace")
     run_in.add_argument("node", help="fleet or a truck")
     run_in.add_argument("command", nargs=argparse.REMAINDER, help="after --: the forkfleet command and its flags")
@@ -92,6 +99,11 @@ def run(args: argparse.Namespace) -> int:
             command = args.command[1:] if args.command[:1] == ["--"] else args.command
             node = topology.fleet if args.node == "fleet" else topology.truck(args.node)
             return subprocess.run(in_namespace(node, command), check=False, cwd=ROOT).returncode
+        if args.action == "delay":
+            topology.truck(args.truck)
+            set_delay(Path(json.loads(_state(args.tag).read_text())["dir"]), args.truck, args.ms)
+            print(f"{args.truck}: delay {args.ms:g} ms each way")
+            return 0
         commands = {
             "cut": lambda: topology.cut(args.truck),
             "heal": lambda: topology.heal(args.truck),
@@ -101,9 +113,12 @@ def run(args: argparse.Namespace) -> int:
         run_commands(commands)
         if args.action == "heal":
             run_commands(topology.unlimit(args.truck), tolerate=True)
+            state = json.loads(_state(args.tag).read_text())
+            if state.get("delay_relay"):
+                set_delay(Path(state["dir"]), args.truck, 0.0)
         print(f"{args.truck}: {args.action} {getattr(args, 'percent', '') or getattr(args, 'kbit', '')}".rstrip())
         return 0
-    except (LabError, ValueError) as error:
+    except (LabError, ValueError, KeyError, OSError) as error:
         print(f"forkfleet lab: {error}", file=sys.stderr)
         return 2
 
@@ -117,9 +132,16 @@ def _up(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
-    with NetLab(topology, args.dir.resolve(), controller_settings=args.settings) as lab:
+    workdir = args.dir.resolve()
+    with NetLab(topology, workdir, controller_settings=args.settings, delay_relay=args.delay_relay) as lab:
         STATE_DIR.mkdir(parents=True, exist_ok=True)
-        _state(args.tag).write_text(json.dumps({"trucks": list(topology.trucks), "pid": os.getpid()}))
+        state = {
+            "trucks": list(topology.trucks),
+            "pid": os.getpid(),
+            "dir": str(workdir),
+            "delay_relay": lab.delay_relay,
+        }
+        _state(args.tag).write_text(json.dumps(state))
         try:
             lab.start()
             fleet = topology.fleet

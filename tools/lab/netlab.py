@@ -71,6 +71,8 @@ class NetLab:
     """Where a truck's simulator starts it (x, y, θ); default (0, 3 (i − 1), 0) for truck i."""
     uplink: bool = True
     """Thin the trucks' high-rate topics to the fleet (``forkfleet router --uplink eth0``)."""
+    delay_relay: bool = False
+    """Route each truck's router through a relay on the fleet server that can hold its traffic (``delay``)."""
     processes: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
     commands: dict[str, tuple[Node, list[str], str]] = field(default_factory=dict)
     """How each process was started (``restart`` starts it again)."""
@@ -148,6 +150,13 @@ class NetLab:
     def start_fleet(self, record: bool = True) -> None:
         fleet = self.topology.fleet
         self.spawn(fleet, "router", ["router", "--wifi", "--listen", fleet.router, "--listen", LOCAL_ROUTER])
+        for vehicle in self.topology.trucks if self.delay_relay else ():
+            self.delay_file(vehicle).parent.mkdir(parents=True, exist_ok=True)
+            self.delay_file(vehicle).write_text("0\n")
+            listen = f"{fleet.address}:{self.topology.relay_port(vehicle)}"
+            control = str(self.delay_file(vehicle))
+            relay = ["--listen", listen, "--upstream", LOCAL_ROUTER.removeprefix("tcp/"), "--control", control]
+            self.spawn(fleet, f"relay-{vehicle}", relay, module="tools.lab.relay")
         self.spawn(fleet, "dispatcher", ["dispatcher", "--connect", LOCAL_ROUTER])
         if record:
             self.spawn(fleet, "recorder", ["record", "--out", str(self.recordings("fleet")), "--connect", LOCAL_ROUTER])
@@ -155,7 +164,8 @@ class NetLab:
     def start_truck(self, vehicle: str) -> None:
         truck, fleet = self.topology.truck(vehicle), self.topology.fleet
         connect = ["--connect", LOCAL_ROUTER]
-        router = ["router", "--wifi", "--listen", LOCAL_ROUTER, "--connect", fleet.router]
+        upstream = f"tcp/{fleet.address}:{self.topology.relay_port(vehicle)}" if self.delay_relay else fleet.router
+        router = ["router", "--wifi", "--listen", LOCAL_ROUTER, "--connect", upstream]
         self.spawn(truck, "router", [*router, *(["--uplink", "eth0"] if self.uplink else [])])
         start = self.starts.get(vehicle, (0.0, 3.0 * self.topology.trucks.index(vehicle), 0.0))
         scenario = self.workdir / f"{vehicle}-scenario.json"
@@ -194,9 +204,33 @@ class NetLab:
     def heal(self, vehicle: str) -> None:
         run_commands(self.topology.heal(vehicle))
         run_commands(self.topology.unlimit(vehicle), tolerate=True)
+        if self.delay_relay:
+            set_delay(self.workdir, vehicle, 0.0)
 
     def loss(self, vehicle: str, share: float) -> None:
         run_commands(self.topology.loss(vehicle, share))
 
     def rate(self, vehicle: str, kbit: float) -> None:
         run_commands(self.topology.rate(vehicle, kbit))
+
+    def delay_file(self, vehicle: str) -> Path:
+        return delay_file(self.workdir, vehicle)
+
+    def delay(self, vehicle: str, ms: float) -> None:
+        """Hold a truck's traffic ``ms`` each way (0: none); needs ``delay_relay``."""
+        if not self.delay_relay:
+            raise LabError("this lab routes no truck through a delay relay (start it with one)")
+        set_delay(self.workdir, vehicle, ms)
+
+
+def delay_file(workdir: Path, vehicle: str) -> Path:
+    return workdir / "relay" / f"{vehicle}.delay"
+
+
+def set_delay(workdir: Path, vehicle: str, ms: float) -> None:
+    if not 0.0 <= ms <= 10_000.0:
+        raise ValueError(f"delay must be 0–10000 ms, got {ms!r}")
+    path = delay_file(workdir, vehicle)
+    if not path.exists():
+        raise LabError(f"{vehicle} has no delay relay in this lab ({path} is missing)")
+    path.write_text(f"{ms:g}\n")

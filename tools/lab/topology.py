@@ -22,6 +22,8 @@ CHAIN = "FFLAB"
 """The iptables chain a truck's impairments live in (jumped to from INPUT for its link; the fleet server has one
 per truck, for the packets from that truck's address); ``heal`` flushes them."""
 ZENOH_PORT = 7447
+RELAY_PORT = 7500
+"""The first of the fleet server's delay-relay ports, one per truck."""
 SYN_LINEAR = 30
 """SYN retransmissions 1 s apart before the kernel backs off: a dropout of up to half a minute is followed by a
 rejoin within a second."""
@@ -71,6 +73,10 @@ class Topology:
             raise ValueError(f"no truck {vehicle!r} in this lab (it has {', '.join(self.trucks)})")
         i = self.trucks.index(vehicle) + 1
         return Node(vehicle, f"{self.tag}-t{i}", f"{SUBNET}.{10 + i}", f"v-t{i}")
+
+    def relay_port(self, vehicle: str) -> int:
+        """The fleet server's port of a truck's delay relay (``tools.lab.relay``)."""
+        return RELAY_PORT + self.trucks.index(self.truck(vehicle).name)
 
     def nodes(self) -> list[Node]:
         return [self.fleet, *(self.truck(v) for v in self.trucks)]
