@@ -9,10 +9,10 @@ every connection, as a device server that loses power; ``start()`` brings it bac
 from __future__ import annotations
 
 import contextlib
-import heapq
 import socket
 import threading
 import time
+from collections import deque
 
 
 class FaultyWire:
@@ -104,13 +104,12 @@ class FaultyWire:
     def _pump(self, source: socket.socket, target: socket.socket, reply: bool) -> None:
         """Bytes from ``source`` to ``target``, held ``reply_delay`` (replies) or ``request_delay`` (requests), as it
         is when each chunk arrives."""
-        held: list[tuple[float, int, bytes]] = []
-        order, last_due = 0, 0.0
+        held: deque[tuple[float, bytes]] = deque()  # (due, chunk): dues never decrease, so first in is first due
         with contextlib.suppress(OSError):
             while not self._stop.is_set():
                 now = time.monotonic()
                 while held and held[0][0] <= now:
-                    self._send(target, heapq.heappop(held)[2])
+                    self._send(target, held.popleft()[1])
                 try:
                     data = source.recv(4096)
                 except TimeoutError:
@@ -119,10 +118,8 @@ class FaultyWire:
                     break
                 delay = self.reply_delay if reply else self.request_delay
                 if delay > 0 or held:  # (behind held bytes even when the delay has just been lifted)
-                    order += 1
-                    due = max(time.monotonic() + delay, last_due)
-                    last_due = due  # never before a chunk held earlier: the stream keeps its order
-                    heapq.heappush(held, (due, order, data))
+                    due = time.monotonic() + delay
+                    held.append((max(due, held[-1][0]) if held else due, data))  # never before an earlier chunk
                     source.settimeout(0.005)  # wake to send what falls due
                 else:
                     self._send(target, data)

@@ -53,6 +53,18 @@ def views(path: Path) -> list[View]:
     return out
 
 
+def latest(observed: Path, truck: str) -> dict[str, Any]:
+    """The truck's entry in the operator's last answered status (empty before the first)."""
+    seen = views(observed) if observed.exists() else []
+    return seen[-1].vehicles.get(truck, {}) if seen else {}
+
+
+def pose_ages(seen: list[View], truck: str) -> list[float]:
+    """How old, by its own stamp, the truck's pose was in each view that had one, s, sorted."""
+    return sorted((v.stamp - v.vehicles[truck]["pose_stamp"]) / 1e9 for v in seen
+                  if v.vehicles.get(truck, {}).get("pose_stamp"))  # fmt: skip
+
+
 def messages(folder: Path, suffix: str) -> list[tuple[int, dict[str, Any]]]:
     """(log time, payload) of every message on a key ending in ``suffix`` in a folder's MCAP files."""
     out = []
@@ -138,9 +150,9 @@ def test_a_partition_mid_goal_under_each_comms_loss_policy(lab: NetLab) -> None:
     unanswered = [line for line in observed.read_text().splitlines() if not line.startswith("{")]
     print(f"operator's status queries: {len(seen)} answered, {len(unanswered)} unanswered within 3 s")
     # forklift-3, never cut, stays in the fleet's view throughout (a dead link must not hold up the others').
-    third = [(v.stamp, v.vehicles["forklift-3"]) for v in seen if cut_at < v.stamp < healed_at]
-    assert third and all(s["online"] for _, s in third), "forklift-3 shown offline while others were cut"
-    ages = [(stamp - s["pose_stamp"]) / 1e9 for stamp, s in third if s["pose_stamp"]]
+    third = [v for v in seen if cut_at < v.stamp < healed_at]
+    assert third and all(v.vehicles["forklift-3"]["online"] for v in third), "forklift-3 shown offline while cut"
+    ages = pose_ages(third, "forklift-3")
     print(f"forklift-3 (not cut): {len(third)} views during the cut, its pose {max(ages):.2f} s old at most")
     marks = liveliness_marks(lab.workdir / "logs" / "fleet-dispatcher.log")
     for vehicle in CUT_TRUCKS:
@@ -218,8 +230,7 @@ def test_fleet_and_truck_router_restarts(one_truck: NetLab) -> None:
     observed = lab.workdir / "logs" / "fleet-observer.log"
 
     def last() -> dict[str, Any]:
-        seen = views(observed) if observed.exists() else []
-        return seen[-1].vehicles.get(truck, {}) if seen else {}
+        return latest(observed, truck)
 
     def ended(goal_id: str) -> str | None:
         view = last()
@@ -273,8 +284,7 @@ def test_a_lossy_link_and_a_slow_link_for_30_s_each_with_goals(one_truck: NetLab
     observed = lab.workdir / "logs" / "fleet-observer.log"
 
     def last() -> dict[str, Any]:
-        seen = views(observed) if observed.exists() else []
-        return seen[-1].vehicles.get(truck, {}) if seen else {}
+        return latest(observed, truck)
 
     wait_for(lambda: last().get("online") and last().get("pose") is not None, 60, "the truck online with a pose")
     finals: dict[str, dict[str, Any]] = {}
@@ -296,8 +306,7 @@ def test_a_lossy_link_and_a_slow_link_for_30_s_each_with_goals(one_truck: NetLab
         wait_for(done, 40, f"{goal_id} to end at the fleet server")
         finals[goal_id] = last()
         during = [v for v in views(observed) if began < v.stamp < ended and truck in v.vehicles]
-        stamped = [v for v in during if v.vehicles[truck]["pose_stamp"]]
-        ages = sorted((v.stamp - v.vehicles[truck]["pose_stamp"]) / 1e9 for v in stamped)
+        ages = pose_ages(during, truck)
         assert ages, "the fleet's view carries its pose's stamp"
         offline = sum(1 for v in during if not v.vehicles[truck]["online"])
         print(f"{impairment}: {len(during)} views, offline in {offline}; the pose they showed was "
@@ -324,14 +333,12 @@ def test_a_delayed_link(tmp_path: Path) -> None:
         observed = lab.workdir / "logs" / "fleet-observer.log"
 
         def last() -> dict[str, Any]:
-            seen = views(observed) if observed.exists() else []
-            return seen[-1].vehicles.get(truck, {}) if seen else {}
+            return latest(observed, truck)
 
         def ages(since: int, until: int) -> list[float]:
-            during = [v.vehicles[truck] for v in views(observed) if since < v.stamp < until and truck in v.vehicles]
-            assert during and all(s["online"] for s in during), "the truck shown offline"
-            return sorted((v.stamp - v.vehicles[truck]["pose_stamp"]) / 1e9 for v in views(observed)
-                          if since < v.stamp < until and v.vehicles.get(truck, {}).get("pose_stamp"))  # fmt: skip
+            during = [v for v in views(observed) if since < v.stamp < until and truck in v.vehicles]
+            assert during and all(v.vehicles[truck]["online"] for v in during), "the truck shown offline"
+            return pose_ages(during, truck)
 
         wait_for(lambda: last().get("online") and last().get("pose") is not None, 60, "the truck online with a pose")
         began = time.time_ns()

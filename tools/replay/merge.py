@@ -20,8 +20,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tools.replay.fast import Groups, TopicGroup, read_stream_grouped
-from tools.replay.read import ReadReport, Record, open_parts, read_files
+from tools.replay.fast import Groups, TopicGroup, read_grouped
+from tools.replay.read import ReadReport, Record, read_files
 
 PART_NAME = re.compile(r"^(?P<prefix>.*)-\d{8}T\d{6}(\.\d+)?Z$")
 GAP_JOIN = 1.0
@@ -176,11 +176,7 @@ def merge(recordings: dict[str, Groups]) -> tuple[Groups, MergeReport | None]:
 
 def read_merged(paths: Iterable[Path], report: ReadReport, vehicle: str | None = None, root: str = "fleet") -> Groups:
     """Every recorder's parts read in order, then merged (what was merged goes into ``report.merge_lines``)."""
-    recordings: dict[str, Groups] = {}
-    for name, parts in by_recorder(paths).items():
-        groups = recordings[name] = {}
-        for part, stream in open_parts(parts, report):
-            read_stream_grouped(stream, groups, report, part, vehicle=vehicle, root=root)
+    recordings = {name: read_grouped(parts, report, vehicle, root) for name, parts in by_recorder(paths).items()}
     if not recordings:
         return {}
     merged, merge_report = merge(recordings)
