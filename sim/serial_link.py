@@ -13,7 +13,6 @@ import os
 import select
 import socket
 import threading
-import time
 import tty
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +28,25 @@ class ByteSession(Protocol):
 
 
 SessionFactory = Callable[[], ByteSession]
+
+
+def _ended(thread: threading.Thread | None, timeout: float = 2.0) -> bool:
+    """Wait for a link's thread; ``False`` if it is still running (its fds must then stay open)."""
+    if thread is None:
+        return True
+    thread.join(timeout=timeout)
+    if thread.is_alive():
+        log.warning("%s did not stop within %.1f s: its pty left open", thread.name, timeout)
+        return False
+    return True
+
+
+def close_fds(*fds: int | None) -> None:
+    """Close raw fds once nothing can use them: a number closed under a live thread is soon another pty's."""
+    for fd in fds:
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(fd)
 
 
 class PtyLink:
@@ -68,12 +86,8 @@ class PtyLink:
     def stop(self) -> None:
         """Close the pty: the port vanishes (a client's reads and writes fail)."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
+        if _ended(self._thread):
+            close_fds(self._master, self._slave)
         self._master = self._slave = None
         if self.link is not None:
             with contextlib.suppress(FileNotFoundError):
@@ -98,8 +112,8 @@ class PtyLink:
             except OSError:
                 return
             for delay, reply in session.on_bytes(data):
-                if delay > 0:
-                    time.sleep(delay)
+                if self._stop.wait(delay):
+                    return  # never write after stop(): the fd may be closed, or reused by another pty
                 try:
                     os.write(master, reply)
                 except OSError:
@@ -186,8 +200,8 @@ class TcpLink:
                 if not data:
                     break
                 for delay, reply in session.on_bytes(data):
-                    if delay > 0:
-                        time.sleep(delay)
+                    if self._stop.wait(delay):
+                        break
                     conn.sendall(reply)
         with self._lock:
             if conn in self._connections:
@@ -252,12 +266,11 @@ class NullModem:
     def unplug(self) -> None:
         """The host's port vanishes (its pty closes); the device side stays, as a PLC does."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+        ended = _ended(self._thread)
         if self._host is not None:
             for fd in self._host:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
+                if ended:
+                    close_fds(fd)
                 self._fds.remove(fd)
             self._host = None
         with contextlib.suppress(FileNotFoundError):
@@ -265,9 +278,8 @@ class NullModem:
 
     def stop(self) -> None:
         self.unplug()
-        for fd in self._fds:
-            with contextlib.suppress(OSError):
-                os.close(fd)
+        if _ended(self._thread):
+            close_fds(*self._fds)
         self._fds.clear()
         self._device = None
 
@@ -287,8 +299,8 @@ class NullModem:
             data = os.read(source, 4096)
         except OSError:
             return False
-        if self.line_rate:
-            time.sleep(len(data) * 11 / self.line_rate)
+        if self.line_rate and self._stop.wait(len(data) * 11 / self.line_rate):
+            return False
         if self.corrupt and self._rng.random() < self.corrupt:
             index = self._rng.randrange(len(data))
             data = data[:index] + bytes([data[index] ^ 0x55]) + data[index + 1 :]
