@@ -3,10 +3,17 @@
 
 An identity is the common name of a process's certificate (or its user name, for user/password authentication):
 ``localisation/<v>``, ``controller/<v>``, ``plc/<v>``, ``sim``, ``dispatcher``, ``recorder``, ``operator/<name>``,
-``viewer``. The router denies by default and allows each identity exactly what its role needs; a truck's
-identities never touch another truck's keys. Zenoh does not tell a subscriber who published, so the ACL is what
-makes a payload's self-description trustworthy: with it on, a ``cmd`` can only have come from the truck's
-controller, a ``pose`` from its localisation, a ``feedback`` from its plc and an ``estop`` from the dispatcher.
+``viewer``; on a site whose trucks run routers of their own, ``router/<v>`` (the truck's router, to the fleet's)
+and ``blackbox/<v>`` (its onboard recorder). The router denies by default and allows each identity exactly what
+its role needs; a truck's identities never touch another truck's keys. Zenoh does not tell a subscriber who
+published, so the ACL is what makes a payload's self-description trustworthy: with it on, a ``cmd`` can only have
+come from the truck's controller, a ``pose`` from its localisation, a ``feedback`` from its plc and an ``estop``
+from the dispatcher.
+
+A truck's router speaks for every process on board, so the fleet's router gives ``router/<v>`` the union of that
+truck's rights and no more (a truck taken over cannot speak for another), and the truck's router holds an ACL of
+its own (``truck_access_control``): its onboard identities, and the fleet's router (``router``, the common name of
+its certificate) with what the fleet's services may do to this one truck.
 """
 
 from __future__ import annotations
@@ -37,6 +44,10 @@ from schemas.keys import (
 FLEET_SERVICES = ("sim", "dispatcher", "recorder", "viewer")
 """Identities that are not per truck and carry no name."""
 TRUCK_ROLES = ("localisation", "controller", "plc")
+ONBOARD_ROLES = ("router", "blackbox")
+"""Per-truck identities of a site whose trucks run their own router (``Fleet.onboard_routers``)."""
+UPSTREAM = "router"
+"""The fleet router's identity (its certificate's common name), as a truck's router sees it."""
 GROUP_ROLES = ("controller", "plc")
 """The services one process may run for several trucks."""
 OPERATOR = "operator"
@@ -72,6 +83,9 @@ class Fleet:
     bench: bool = False
     """Add the ``bench`` identity, which may do anything under the root and ``bench/**`` (the benchmarks' own
     session, which plays the sensors; never in a site's fleet)."""
+    onboard_routers: bool = False
+    """Each truck runs its own router (connected to the fleet's) and a black box: ``router/<v>`` and
+    ``blackbox/<v>`` are identities too."""
 
     def __post_init__(self) -> None:
         if not self.vehicles:
@@ -92,7 +106,8 @@ class Fleet:
 
     def identities(self) -> list[str]:
         """Every identity of the fleet, trucks first."""
-        out = [f"{role}/{v}" for v in self.vehicles for role in TRUCK_ROLES]
+        roles = (*TRUCK_ROLES, *ONBOARD_ROLES) if self.onboard_routers else TRUCK_ROLES
+        out = [f"{role}/{v}" for v in self.vehicles for role in roles]
         out += [f"{role}/{group}" for group, _ in self.groups for role in GROUP_ROLES]
         out += list(FLEET_SERVICES) + [f"{OPERATOR}/{name}" for name in self.operators] + list(self.extra)
         return [*out, BENCH] if self.bench else out
@@ -110,8 +125,9 @@ def grants(identity: str, fleet: Fleet) -> Grants:
     everyone = f"{r}/*/{ALIVE.suffix.replace('{service}', '*')}"
     members = dict(fleet.groups).get(name)
     if role in GROUP_ROLES and members is not None:
-        parts = [grants(f"{role}/{v}", fleet) for v in members]
-        return Grants(*(tuple(k for g in parts for k in getattr(g, f)) for f in Grants.__dataclass_fields__))
+        return _union([grants(f"{role}/{v}", fleet) for v in members])
+    if role in ONBOARD_ROLES and fleet.onboard_routers and name in fleet.vehicles:
+        return _onboard(role, name, fleet)
     if role in TRUCK_ROLES:
         if name not in fleet.vehicles:
             raise ValueError(f"{identity}: {name!r} is not a vehicle of this fleet")
@@ -166,6 +182,47 @@ def grants(identity: str, fleet: Fleet) -> Grants:
     raise ValueError(f"{identity}: not an identity of this fleet")
 
 
+def _union(parts: list[Grants]) -> Grants:
+    return Grants(*(tuple(dict.fromkeys(k for g in parts for k in getattr(g, f))) for f in Grants.__dataclass_fields__))
+
+
+def _onboard(role: str, vehicle: str, fleet: Fleet) -> Grants:
+    """A truck's black box (its own topics; health and token under the truck's keys) or its router (everything
+    its onboard processes may do, and the simulator's truth of this truck where one runs on board, as in the lab)."""
+    r = fleet.root
+    health, token = _own("recorder", vehicle, r)
+    black_box = Grants(put=tuple(health), subscribe=(f"{r}/{vehicle}/**",), token=tuple(token))
+    if role == "blackbox":
+        return black_box
+    onboard = [grants(f"{role}/{vehicle}", fleet) for role in TRUCK_ROLES]
+    return _union([*onboard, black_box, Grants(put=(TRUTH.key(vehicle, root=r),))])
+
+
+def upstream_grants(vehicle: str, fleet: Fleet) -> Grants:
+    """What the fleet's router may do on ``vehicle``'s router, for the fleet's services behind it: stop and beat
+    for this truck, ask its goal queryables, hear all it says and see its liveliness (and declare the fleet's)."""
+    r = fleet.root
+    everyone = f"{r}/*/{ALIVE.suffix.replace('{service}', '*')}"
+    return Grants(
+        put=(ESTOP.key(vehicle, root=r), HEARTBEAT.key(FLEET_WIDE, root=r)),
+        subscribe=(f"{r}/**",),
+        query=(GOAL.key(vehicle, root=r), GOAL_CANCEL.key(vehicle, root=r)),
+        token=(ALIVE.pattern(FLEET_WIDE, r),),
+        watch=(everyone,),
+    )
+
+
+def truck_access_control(fleet: Fleet, vehicle: str) -> dict[str, Any]:
+    """Zenoh's ``access_control`` for ``vehicle``'s own router: default deny; its onboard identities, the
+    simulator (this truck's truth only) and the fleet's router (``upstream_grants``), by certificate name."""
+    if not fleet.onboard_routers or vehicle not in fleet.vehicles:
+        raise ValueError(f"{vehicle!r} runs no router of its own in this fleet")
+    sim = Grants(put=(TRUTH.key(vehicle, root=fleet.root), *_own("sim", FLEET_WIDE, fleet.root)[0]))
+    parties = [(f"{role}/{vehicle}", grants(f"{role}/{vehicle}", fleet)) for role in (*TRUCK_ROLES, "blackbox")]
+    parties += [("sim", sim), (UPSTREAM, upstream_grants(vehicle, fleet))]
+    return _section(parties, fleet.root, "cert_common_names")
+
+
 def _rule(rule_id: str, flow: str, messages: list[str], keys: tuple[str, ...]) -> dict[str, Any]:
     return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": list(keys)}
 
@@ -206,11 +263,15 @@ def access_control(fleet: Fleet, by: str = "cert_common_names") -> dict[str, Any
     certificate's common name, or ``by="usernames"`` for user/password authentication)."""
     if by not in ("cert_common_names", "usernames"):
         raise ValueError(f"subjects by {by!r}: expected cert_common_names or usernames")
+    return _section([(i, grants(i, fleet)) for i in fleet.identities()], fleet.root, by)
+
+
+def _section(parties: list[tuple[str, Grants]], root: str, by: str) -> dict[str, Any]:
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
-    for identity in fleet.identities():
-        own = rules_for(identity, grants(identity, fleet), fleet.root)
+    for identity, granted in parties:
+        own = rules_for(identity, granted, root)
         rules += own
         subjects.append({"id": identity, by: [identity]})
         policies.append({"id": identity, "rules": [r["id"] for r in own], "subjects": [identity]})

@@ -67,6 +67,21 @@ def router_tls(folder: Path) -> dict[str, Any]:
     }
 
 
+def truck_router_tls(folder: Path, vehicle: str) -> dict[str, Any]:
+    """``transport/link/tls`` for a truck's own router: ``router/<v>``'s certificate both for its onboard listener
+    and, as a client certificate, towards the fleet's router."""
+    identity = f"{ROUTER}/{vehicle}"
+    cert, key = str(cert_path(folder, identity)), str(key_path(folder, identity))
+    return {
+        "root_ca_certificate": str(folder / CA_CERT),
+        "listen_certificate": cert,
+        "listen_private_key": key,
+        "connect_certificate": cert,
+        "connect_private_key": key,
+        "enable_mtls": True,
+    }
+
+
 def read_credentials(path: Path) -> tuple[str, str]:
     """``user:password`` from a credentials file (one line)."""
     text = path.read_text().strip()

@@ -4,7 +4,8 @@ Examples::
 
     forkfleet record --out recordings
     forkfleet record --out recordings --keys 'forklift-1/**' --split-size 100 --split-duration 600
-    forkfleet record --out /var/lib/forkfleet/black-box --keys 'forklift-1/**' --prefix forklift-1 --keep-size 2000
+    forkfleet record --out /var/lib/forkfleet/black-box --keys 'forklift-1/**' --prefix forklift-1 --keep-size 2000 \
+        --vehicle forklift-1    # a truck's black box: its health and liveliness under the truck's keys
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from schemas.common import FLEET_WIDE
+from schemas.keys import check_vehicle
 from services.common.runtime import ServiceRuntime, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
 from services.recorder.service import Recorder, RecorderConfig, RecorderStartError
@@ -35,6 +38,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         metavar="MB",
         help="keep at most MB of this recorder's parts in --out: the oldest go when a new part starts",
     )
+    parser.add_argument(
+        "--vehicle",
+        help="a truck's black box: health and liveliness under the truck's keys, and (with --tls) the identity "
+        "blackbox/VEHICLE",
+    )
     parser.add_argument("--log-level", default="INFO")
     add_zenoh_arguments(parser)
     return parser
@@ -46,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
         print("forkfleet record: --split-size and --split-duration must be > 0", file=sys.stderr)
         return 2
     try:
+        if args.vehicle is not None:
+            check_vehicle(args.vehicle)
         config = RecorderConfig(
             args.out,
             keys=args.keys,
@@ -59,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     # The liveliness token only once the subscription exists (the service's run() announces): whoever waits for
     # "recorder alive" loses nothing published after it.
-    with ServiceRuntime("recorder", "_", settings_from_args(args, "recorder"), announce=False) as runtime:
+    vehicle = args.vehicle or FLEET_WIDE
+    identity = f"blackbox/{args.vehicle}" if args.vehicle else "recorder"
+    with ServiceRuntime("recorder", vehicle, settings_from_args(args, identity), announce=False) as runtime:
         runtime.install_signal_handlers()
         recorder = Recorder(config, runtime)
         try:

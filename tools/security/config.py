@@ -8,12 +8,14 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
-from schemas.acl import MAX_MESSAGE, Fleet, access_control, size_filters
-from services.common.tls import router_tls
+from schemas.acl import MAX_MESSAGE, Fleet, access_control, size_filters, truck_access_control
+from services.common.tls import ROUTER, router_tls, truck_router_tls
 from services.common.zenoh_config import DATA_QUEUE_BATCHES
 
 Auth = Literal["tls", "password"]
 DEFAULT_LISTEN = "tls/[::]:7447"
+TRUCK_LISTEN = "tls/127.0.0.1:7447"
+"""A truck's router listens on its own loopback: the onboard processes connect there."""
 FLEET_FILE = "fleet.json"
 PASSWORDS = "passwords"
 
@@ -53,6 +55,36 @@ def router_config(
     return config
 
 
+def truck_router_config(
+    folder: Path, fleet: Fleet, vehicle: str, upstream: str, listen: str = TRUCK_LISTEN, paths_as: Path | None = None
+) -> dict[str, Any]:
+    """A truck's own router: TLS on board and to the fleet's router at ``upstream`` (as ``router/<v>``), and
+    the truck's ACL (``schemas.acl.truck_access_control``)."""
+    for endpoint in (listen, upstream):
+        if not endpoint.startswith("tls/"):
+            raise ValueError(f"{endpoint}: a truck's secured router uses tls/ endpoints only")
+    return {
+        "mode": "router",
+        "listen": {"endpoints": [listen]},
+        "connect": {"endpoints": [upstream]},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {
+            "link": {
+                "tls": truck_router_tls(paths_as or folder.resolve(), vehicle),
+                "rx": {"max_message_size": MAX_MESSAGE},
+                "tx": {"queue": {"size": {"data": DATA_QUEUE_BATCHES}}},
+            },
+        },
+        "access_control": truck_access_control(fleet, vehicle),
+        "low_pass_filter": size_filters(fleet),
+    }
+
+
+def truck_router_path(folder: Path, vehicle: str) -> Path:
+    """Where a truck router's configuration is kept: ``router/<v>.json5``, beside its certificate."""
+    return folder / ROUTER / f"{vehicle}.json5"
+
+
 def write_router_config(folder: Path, config: dict[str, Any]) -> Path:
     path = folder / "router.json5"
     path.write_text(json.dumps(config, indent=2) + "\n")
@@ -84,7 +116,11 @@ def load_fleet(path: Path) -> Fleet:
         isinstance(v, list) and all(isinstance(x, str) for x in v) for v in groups.values()
     ):
         raise ValueError(f"{path}: 'groups' must map a name to a list of vehicle ids")
-    return Fleet(tuple(vehicles), tuple(operators), root, groups=tuple((k, tuple(v)) for k, v in groups.items()))
+    onboard = data.get("onboard_routers", False)
+    if not isinstance(onboard, bool):
+        raise ValueError(f"{path}: 'onboard_routers' must be true or false")
+    groups_ = tuple((k, tuple(v)) for k, v in groups.items())
+    return Fleet(tuple(vehicles), tuple(operators), root, groups=groups_, onboard_routers=onboard)
 
 
 def save_fleet(folder: Path, fleet: Fleet) -> Path:
@@ -96,6 +132,7 @@ def save_fleet(folder: Path, fleet: Fleet) -> Path:
                 "operators": list(fleet.operators),
                 "root": fleet.root,
                 "groups": {name: list(members) for name, members in fleet.groups},
+                "onboard_routers": fleet.onboard_routers,
             }
         )
         + "\n"

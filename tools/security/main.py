@@ -8,6 +8,11 @@ Examples::
     forkfleet security issue --out security --identity controller/forklift-1  # rotate one certificate
     forkfleet security acl --fleet site.json --out security         # the router's config again (an identity revoked)
     forkfleet security show --out security                          # what the folder holds, and when it expires
+    forkfleet security init --fleet site.json --out security --truck-routers tls/fleet-server:7447 --host fleet-server
+
+With ``--truck-routers`` every truck runs its own router: ``router/<v>.json5`` is its configuration (TLS on board
+and to the fleet's router as ``router/<v>``, the truck's own ACL), and the fleet's ACL lets each truck's router do
+what that truck's processes may, no more.
 
 The folder then holds ``ca.pem``, a certificate and key per identity (``controller/forklift-1.pem`` / ``.key``,
 keys 0600), the router's ``router.pem`` / ``router.key`` and ``router.json5`` (TLS-only listener, default-deny
@@ -22,6 +27,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from schemas.acl import Fleet
 from services.common.tls import CA_CERT, ROUTER, check_identity
 from tools.security import folder
 from tools.security.config import DEFAULT_LISTEN, load_fleet
@@ -64,6 +70,11 @@ def _router_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", action="append", default=[], help=f"router endpoint (default {DEFAULT_LISTEN})")
     parser.add_argument("--host", action="append", default=[], help="a name the router is reached by (repeatable)")
     parser.add_argument("--paths-as", type=Path, help="where DIR is mounted for the router (e.g. in a container)")
+    parser.add_argument(
+        "--truck-routers",
+        metavar="ENDPOINT",
+        help="each truck runs its own router, connecting to the fleet's at ENDPOINT (tls/HOST:PORT)",
+    )
 
 
 def _authority(args: argparse.Namespace) -> Authority | None:
@@ -79,14 +90,22 @@ def _authority(args: argparse.Namespace) -> Authority | None:
 
 
 def init(args: argparse.Namespace) -> int:
-    fleet = load_fleet(args.fleet)
+    fleet = _onboard(load_fleet(args.fleet), args)
     if args.bench:
         fleet = replace(fleet, bench=True)
     if args.keep and folder.holds(args.out, fleet):
         print(f"{args.out}: certificates for this fleet already there (--keep): nothing done")
         return 0
     hosts = folder.make(
-        args.out, fleet, _authority(args), tuple(args.listen), tuple(args.host), args.auth, args.days, args.paths_as
+        args.out,
+        fleet,
+        _authority(args),
+        tuple(args.listen),
+        tuple(args.host),
+        args.auth,
+        args.days,
+        args.paths_as,
+        args.truck_routers,
     )
     identities = fleet.identities()
     print(
@@ -103,14 +122,20 @@ def reissue(args: argparse.Namespace) -> int:
     if identity == ROUTER:
         path = issue_router(ca, args.out, hosts=router_hosts(tuple(args.host)), days=args.days)
     else:
-        path = issue(ca, identity, args.out, days=args.days)
+        onboard_router = identity.startswith(f"{ROUTER}/")  # a truck's router: it listens on board too
+        hosts = router_hosts(tuple(args.host)) if onboard_router else ()
+        path = issue(ca, identity, args.out, days=args.days, hosts=hosts)
     print(f"{path}: new certificate and key for {identity}; restart that process to use them")
     return 0
 
 
+def _onboard(fleet: Fleet, args: argparse.Namespace) -> Fleet:
+    return replace(fleet, onboard_routers=True) if args.truck_routers else fleet
+
+
 def acl(args: argparse.Namespace) -> int:
-    fleet = load_fleet(args.fleet)
-    folder.write_config(args.out, fleet, tuple(args.listen), args.auth, args.paths_as)
+    fleet = _onboard(load_fleet(args.fleet), args)
+    folder.write_config(args.out, fleet, tuple(args.listen), args.auth, args.paths_as, args.truck_routers)
     print(f"{args.out / 'router.json5'}: {len(fleet.identities())} identities; restart the router to apply it")
     return 0
 
