@@ -5,6 +5,7 @@ and impairable like a warehouse's Wi-Fi.
 Examples::
 
     forkfleet lab up --trucks 3                       # builds it, starts the site, runs until Ctrl-C
+    forkfleet lab up --trucks 3 --secure              # TLS everywhere, each truck router its identity and ACL
     forkfleet lab exec fleet -- goal forklift-2 --pose=4,1,0 --wait
     forkfleet lab exec fleet -- status --watch 0.5
     forkfleet lab cut forklift-2                      # a full partition of the truck's link
@@ -31,7 +32,16 @@ from pathlib import Path
 from types import FrameType
 
 from tools.args import positive_float, positive_int
-from tools.lab.netlab import ROOT, LabError, NetLab, in_namespace, missing, run_commands, set_delay
+from tools.lab.netlab import (
+    ROOT,
+    LabError,
+    NetLab,
+    in_namespace,
+    missing,
+    run_commands,
+    secure_environment,
+    set_delay,
+)
 from tools.lab.topology import Topology
 
 STATE_DIR = Path("/run/forkfleet")
@@ -49,6 +59,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     up.add_argument("--settings", type=Path, help="controller settings for every truck (e.g. the comms-loss policy)")
     up.add_argument(
         "--delay-relay", action="store_true", help="route each truck through a relay on the fleet server (`delay`)"
+    )
+    up.add_argument(
+        "--secure",
+        action="store_true",
+        help="a site CA in DIR/security; mutual TLS between routers and processes, the fleet's and each truck's ACL",
     )
     for name, text in (("cut", "drop everything on a truck's link"), ("heal", "lift a cut, a loss or a rate")):
         actions.add_parser(name, help=text).add_argument("truck")
@@ -98,7 +113,9 @@ def run(args: argparse.Namespace) -> int:
         if args.action == "exec":
             command = args.command[1:] if args.command[:1] == ["--"] else args.command
             node = topology.fleet if args.node == "fleet" else topology.truck(args.node)
-            return subprocess.run(in_namespace(node, command), check=False, cwd=ROOT).returncode
+            state = json.loads(_state(args.tag).read_text())
+            env = secure_environment(Path(state["dir"])) if state.get("secure") else None
+            return subprocess.run(in_namespace(node, command), check=False, cwd=ROOT, env=env).returncode
         if args.action == "delay":
             topology.truck(args.truck)
             set_delay(Path(json.loads(_state(args.tag).read_text())["dir"]), args.truck, args.ms)
@@ -133,13 +150,15 @@ def _up(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     workdir = args.dir.resolve()
-    with NetLab(topology, workdir, controller_settings=args.settings, delay_relay=args.delay_relay) as lab:
+    lab = NetLab(topology, workdir, controller_settings=args.settings, delay_relay=args.delay_relay, secure=args.secure)
+    with lab:
         STATE_DIR.mkdir(parents=True, exist_ok=True)
         state = {
             "trucks": list(topology.trucks),
             "pid": os.getpid(),
             "dir": str(workdir),
             "delay_relay": lab.delay_relay,
+            "secure": lab.secure,
         }
         _state(args.tag).write_text(json.dumps(state))
         try:
@@ -149,6 +168,8 @@ def _up(args: argparse.Namespace) -> int:
             for vehicle in topology.trucks:
                 truck = topology.truck(vehicle)
                 print(f"  {vehicle}: {truck.address} ({truck.netns}), its router connected to the fleet's", flush=True)
+            if lab.secure:
+                print(f"TLS only: the site's CA and identities in {lab.security} (lab exec uses them)", flush=True)
             print(f"logs and recordings in {args.dir}; Ctrl-C tears it down", flush=True)
             while not stop.wait(1.0):
                 if dead := lab.dead():

@@ -6,6 +6,10 @@ what its onboard computer would: its own router (connected to the fleet's, with 
 simulator of that one truck (its NAV200 and PLC emulators on the truck's loopback, as its serial ports would
 be), localisation, controller, plc and an onboard recorder of the truck's own topics (the black box). Nothing
 onboard depends on the truck's link: cut it and the loop goes on.
+
+``secure``: one site CA for the lab (``DIR/security``); every router speaks TLS only, each truck's router reaches
+the fleet's as ``router/<v>`` and holds the truck's own ACL, every process connects as its own identity (the
+environment of every command run in the lab says where the files are).
 """
 
 from __future__ import annotations
@@ -22,10 +26,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 
+from services.common.zenoh_config import ENV_CONNECT, ENV_TLS
 from tools.lab.topology import ZENOH_PORT, Node, Topology
 
 LOCAL_ROUTER = f"tcp/127.0.0.1:{ZENOH_PORT}"
 """Every namespace's own router, on its own loopback."""
+LOCAL_SECURE_ROUTER = f"tls/127.0.0.1:{ZENOH_PORT}"
 SIM_PORT = 4000
 BLACK_BOX_MB = 200
 """Disk each truck's black box keeps (its parts rotate every minute; the oldest go beyond this)."""
@@ -44,6 +50,11 @@ def missing() -> str | None:
         return "the network lab needs root (network namespaces, iptables, tc)"
     absent = [tool for tool in NEEDED if shutil.which(tool) is None]
     return f"the network lab needs {', '.join(absent)} (Debian: iproute2, iptables)" if absent else None
+
+
+def secure_environment(workdir: Path) -> dict[str, str]:
+    """What a command in a secured lab needs: the security folder, and its namespace's router over TLS."""
+    return {**os.environ, ENV_TLS: str(workdir / "security"), ENV_CONNECT: LOCAL_SECURE_ROUTER}
 
 
 def in_namespace(node: Node, args: list[str], module: str = "tools.cli") -> list[str]:
@@ -73,6 +84,8 @@ class NetLab:
     """Thin the trucks' high-rate topics to the fleet (``forkfleet router --uplink eth0``)."""
     delay_relay: bool = False
     """Route each truck's router through a relay on the fleet server that can hold its traffic (``delay``)."""
+    secure: bool = False
+    """TLS between every router and process, a truck router's identity and ACL of its own (module docstring)."""
     processes: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
     commands: dict[str, tuple[Node, list[str], str]] = field(default_factory=dict)
     """How each process was started (``restart`` starts it again)."""
@@ -114,12 +127,50 @@ class NetLab:
         run_commands(self.topology.teardown(), tolerate=True)
 
     # -- processes -------------------------------------------------------------------------------------------
+    @property
+    def local(self) -> str:
+        """Every namespace's own router, as its processes connect to it."""
+        return LOCAL_SECURE_ROUTER if self.secure else LOCAL_ROUTER
+
+    @property
+    def security(self) -> Path:
+        return self.workdir / "security"
+
+    def environment(self) -> dict[str, str] | None:
+        return secure_environment(self.workdir) if self.secure else None
+
+    def fleet_endpoint(self, port: int = ZENOH_PORT) -> str:
+        """The fleet router (or a truck's relay to it, by ``port``) as the trucks reach it."""
+        return f"{'tls' if self.secure else 'tcp'}/{self.topology.fleet.address}:{port}"
+
+    def make_security(self) -> None:
+        """The lab's CA, every identity of its site (trucks with routers of their own) and the routers' configs."""
+        from schemas.acl import Fleet
+        from tools.security import folder
+
+        fleet = Fleet(self.topology.trucks, onboard_routers=True)
+        upstream = self.fleet_endpoint()
+        listen = (upstream, LOCAL_SECURE_ROUTER)
+        folder.make(self.security, fleet, listen=listen, hosts=(self.topology.fleet.address,), upstream=upstream)
+        if self.delay_relay:  # each truck reaches the fleet router through its relay's port instead
+            from tools.security.config import truck_router_config, truck_router_path
+
+            for vehicle in self.topology.trucks:
+                relay = self.fleet_endpoint(self.topology.relay_port(vehicle))
+                config = truck_router_config(self.security, fleet, vehicle, relay)
+                truck_router_path(self.security, vehicle).write_text(json.dumps(config) + "\n")
+
     def spawn(self, node: Node, name: str, args: list[str], module: str = "tools.cli") -> subprocess.Popen[bytes]:
         """Start ``forkfleet ARGS`` in ``node``'s namespace as ``<node>/<name>``, logging to ``logs/``."""
         key = f"{node.name}/{name}"
         log = (self.workdir / "logs" / f"{node.name}-{name}.log").open("ab")
         proc = subprocess.Popen(
-            in_namespace(node, args, module), stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT
+            in_namespace(node, args, module),
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            cwd=ROOT,
+            env=self.environment(),
         )
         log.close()
         self.processes[key] = proc
@@ -140,7 +191,13 @@ class NetLab:
     def cli(self, node: Node, args: list[str], timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
         """Run ``forkfleet ARGS`` in ``node``'s namespace and wait for it (an operator at that node)."""
         return subprocess.run(
-            in_namespace(node, args), capture_output=True, text=True, timeout=timeout, check=False, cwd=ROOT
+            in_namespace(node, args),
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+            cwd=ROOT,
+            env=self.environment(),
         )
 
     def signal(self, key: str, sig: int) -> None:
@@ -149,23 +206,33 @@ class NetLab:
 
     def start_fleet(self, record: bool = True) -> None:
         fleet = self.topology.fleet
-        self.spawn(fleet, "router", ["router", "--wifi", "--listen", fleet.router, "--listen", LOCAL_ROUTER])
+        if self.secure:
+            self.make_security()
+            served = ["--secure", str(self.security), "--listen", self.fleet_endpoint(), "--listen", self.local]
+        else:
+            served = ["--listen", fleet.router, "--listen", LOCAL_ROUTER]
+        self.spawn(fleet, "router", ["router", "--wifi", *served])
         for vehicle in self.topology.trucks if self.delay_relay else ():
             self.delay_file(vehicle).parent.mkdir(parents=True, exist_ok=True)
             self.delay_file(vehicle).write_text("0\n")
             listen = f"{fleet.address}:{self.topology.relay_port(vehicle)}"
             control = str(self.delay_file(vehicle))
-            relay = ["--listen", listen, "--upstream", LOCAL_ROUTER.removeprefix("tcp/"), "--control", control]
+            relay = ["--listen", listen, "--upstream", f"127.0.0.1:{ZENOH_PORT}", "--control", control]
             self.spawn(fleet, f"relay-{vehicle}", relay, module="tools.lab.relay")
-        self.spawn(fleet, "dispatcher", ["dispatcher", "--connect", LOCAL_ROUTER])
+        self.spawn(fleet, "dispatcher", ["dispatcher", "--connect", self.local])
         if record:
-            self.spawn(fleet, "recorder", ["record", "--out", str(self.recordings("fleet")), "--connect", LOCAL_ROUTER])
+            self.spawn(fleet, "recorder", ["record", "--out", str(self.recordings("fleet")), "--connect", self.local])
 
     def start_truck(self, vehicle: str) -> None:
-        truck, fleet = self.topology.truck(vehicle), self.topology.fleet
-        connect = ["--connect", LOCAL_ROUTER]
-        upstream = f"tcp/{fleet.address}:{self.topology.relay_port(vehicle)}" if self.delay_relay else fleet.router
-        router = ["router", "--wifi", "--listen", LOCAL_ROUTER, "--connect", upstream]
+        truck = self.topology.truck(vehicle)
+        connect = ["--connect", self.local]
+        if self.secure:  # its listener, upstream (the relay's port with one) and ACL are in its config
+            from tools.security.config import truck_router_path
+
+            router = ["router", "--config", str(truck_router_path(self.security, vehicle)), "--wifi"]
+        else:
+            port = self.topology.relay_port(vehicle) if self.delay_relay else ZENOH_PORT
+            router = ["router", "--wifi", "--listen", LOCAL_ROUTER, "--connect", self.fleet_endpoint(port)]
         self.spawn(truck, "router", [*router, *(["--uplink", "eth0"] if self.uplink else [])])
         start = self.starts.get(vehicle, (0.0, 3.0 * self.topology.trucks.index(vehicle), 0.0))
         scenario = self.workdir / f"{vehicle}-scenario.json"
@@ -181,7 +248,8 @@ class NetLab:
         self.spawn(truck, "controller", ["controller", "--vehicle", vehicle, *settings, *connect])
         self.spawn(truck, "plc", ["plc", "--vehicle", vehicle, "--port", ports["plc"], *connect])
         black_box = ["record", "--out", str(self.recordings(vehicle)), "--keys", f"{vehicle}/**", "--prefix", vehicle,
-                     "--keep-size", str(BLACK_BOX_MB), "--split-duration", "60", *connect]  # fmt: skip
+                     "--vehicle", vehicle, "--keep-size", str(BLACK_BOX_MB), "--split-duration", "60",
+                     *connect]  # fmt: skip
         self.spawn(truck, "recorder", black_box)
 
     def start(self) -> None:
