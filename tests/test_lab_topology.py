@@ -43,3 +43,13 @@ def test_loss_and_rate_are_bounded_and_say_what_is_wrong() -> None:
         Topology(("forklift-1",), tag="Bad Tag")
     with pytest.raises(ValueError, match="listed twice"):
         Topology(("forklift-1", "forklift-1"))
+
+
+def test_tuning_sets_the_syn_spacing_and_the_retransmission_floor_on_every_node() -> None:
+    topology = Topology(("forklift-1", "forklift-2"), tag="ffq")
+    commands = topology.tuning()
+    for node in topology.nodes():
+        mine = [c for c in commands if node.netns in c]
+        assert any("net.ipv4.tcp_syn_linear_timeouts=30" in c for c in mine), node
+        route = next(c for c in mine if "route" in c)
+        assert route[route.index("rto_min") + 1] == "20ms" and route[route.index("src") + 1] == node.address

@@ -92,6 +92,8 @@ class Bench:
     @staticmethod
     def _role(proc: subprocess.Popen[bytes]) -> str:
         args = [str(a) for a in proc.args] if isinstance(proc.args, list) else []
+        if args[1:3] == ["-m", "tools.bench.passthrough"]:  # a stand-in counts as the role it stands in for
+            return next((role for role in ("controller", "plc") if role in args), "other")
         return args[3] if len(args) > 3 and args[1:3] == ["-m", "tools.cli"] else "other"
 
     def stop(self, procs: list[subprocess.Popen[bytes]]) -> None:

@@ -27,6 +27,10 @@ RELAY_PORT = 7500
 SYN_LINEAR = 30
 """SYN retransmissions 1 s apart before the kernel backs off: a dropout of up to half a minute is followed by a
 rejoin within a second."""
+RTO_MIN = "20ms"
+"""TCP's retransmission timeout floor on the lab's (the Wi-Fi's) route: at 20 % loss each way a segment lost
+three times in a row waited 0.2 + 0.4 + 0.8 s under Linux's default floor, past the 1 s lease, and the truck
+flapped offline; the timeout still adapts upward to the link's own round trips above the floor."""
 TAG = re.compile(r"^[a-z0-9]{1,8}$")
 
 
@@ -115,9 +119,16 @@ class Topology:
     def tuning(self) -> list[list[str]]:
         """What a site's hosts are told to set (docs/site.md), set in the lab's namespaces: SYNs 1 s apart for
         the first ``SYN_LINEAR`` retransmissions, so a connection attempted during a dropout gets through within
-        a second of the link's return (Linux ≥ 6.5; older kernels keep their backoff)."""
-        return [["ip", "netns", "exec", node.netns, "sysctl", "-qw", f"net.ipv4.tcp_syn_linear_timeouts={SYN_LINEAR}"]
-                for node in self.nodes()]  # fmt: skip
+        a second of the link's return (Linux ≥ 6.5; older kernels keep their backoff); and a retransmission
+        timeout floor of ``RTO_MIN`` on the Wi-Fi's route, so a segment lost twice or three times in a row is
+        resent within the link's 1 s lease (Linux's 200 ms floor, doubled at each loss, is not)."""
+        syn = f"net.ipv4.tcp_syn_linear_timeouts={SYN_LINEAR}"
+        commands = [["ip", "netns", "exec", node.netns, "sysctl", "-qw", syn] for node in self.nodes()]
+        return commands + [
+            ["ip", "-n", node.netns, "route", "replace", f"{SUBNET}.0/24", "dev", "eth0", "proto", "kernel",
+             "scope", "link", "src", node.address, "rto_min", RTO_MIN]
+            for node in self.nodes()
+        ]  # fmt: skip
 
     def teardown(self) -> list[list[str]]:
         """Commands that remove the lab (each may fail when already gone)."""
