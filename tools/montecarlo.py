@@ -10,6 +10,10 @@ Time to goal is compared with a budget per run: 1.5 x the straight-line distance
 turning allowance (``--turn-allowance``, default 15 s: up to 2 pi of heading change at full lock and the
 truck's top speed, 0.83 rad/s, 7.6 s; four lock-to-lock wheel swings at 1.2 rad/s, 4.9 s; the final 0.1 m
 and the stop, 2.5 s).
+
+It is also compared with the physical limit T* (``sim.time_limit``: the bang–bang time over the drive wheel's
+shortest path, steering slew and reversals left out): the ratio of each run's time to goal to its T*, overall
+and by start distance.
 """
 
 from __future__ import annotations
@@ -23,12 +27,15 @@ from typing import Any
 import numpy as np
 
 from sim.closed_loop import BatchResult, simulate_batch
+from sim.time_limit import time_limit
 from tools.args import non_negative_float, positive_int
 from tools.simulate import add_scenario_arguments, scenario_from_args
 
 PERCENTILES = (50, 90, 99, 100)
 TURN_ALLOWANCE = 15.0
 """s; see the module docstring."""
+DISTANCE_BANDS = ((0.0, 0.6), (0.6, 2.0), (2.0, 4.0), (4.0, float("inf")))
+"""m: start distances the ratio to T* is also given by (the first: a truck re-docking close to its goal)."""
 REST_STEERING = 0.01
 """rad over the last 10 s: at rest, the steering varies by no more than this."""
 
@@ -38,6 +45,34 @@ def _percentiles(values: np.ndarray) -> dict[str, float] | None:
     if values.size == 0:
         return None
     return {f"p{p}": float(np.percentile(values, p)) for p in PERCENTILES}
+
+
+def _ratio_summary(ratio: np.ndarray) -> dict[str, float | int] | None:
+    done = ratio[np.isfinite(ratio)]
+    if done.size == 0:
+        return None
+    return {
+        "runs": int(ratio.size),
+        "median": float(np.median(done)),
+        "p90": float(np.percentile(done, 90)),
+        "worst": float(done.max()) if done.size == ratio.size else float("inf"),
+    }
+
+
+def time_to_limit(batch: BatchResult) -> dict[str, Any]:
+    """Each run's time to goal over its T*: median, p90 and worst (inf when a run never arrived), by distance."""
+    s = batch.scenario
+    limit = time_limit(batch.starts, s.goal, s.params.gains.l, s.params.gains.v_max, s.motors)
+    ttg = batch.metrics["time_to_goal"]
+    ratio = np.where(limit > 0, ttg / np.where(limit > 0, limit, 1.0), np.nan)
+    ratio = np.where(np.isfinite(ttg), ratio, np.inf)
+    distance = np.hypot(batch.starts[:, 0] - s.goal[0], batch.starts[:, 1] - s.goal[1])
+    bands = {}
+    for low, high in DISTANCE_BANDS:
+        inside = (distance >= low) & (distance < high)
+        if inside.any():
+            bands[f"{low:g}–{high:g} m"] = _ratio_summary(ratio[inside])
+    return {"t_star_p50": float(np.median(limit)), "ratio": _ratio_summary(ratio), "by_distance": bands}
 
 
 def summarize(batch: BatchResult, wall_time: float, turn_allowance: float = TURN_ALLOWANCE) -> dict[str, Any]:
@@ -91,6 +126,7 @@ def summarize(batch: BatchResult, wall_time: float, turn_allowance: float = TURN
                 if (sel := np.isclose(np.round(distance, 3), d)).sum() >= 10
             },
         },
+        "time_to_limit": time_to_limit(batch),
         "wall_time": wall_time,
         "vehicle_steps": vehicle_steps,
         "vehicle_steps_per_second": vehicle_steps / wall_time if wall_time > 0 else None,
@@ -108,6 +144,17 @@ def run_batch(batch_args: argparse.Namespace) -> tuple[BatchResult, dict[str, An
 
 def _num(value: float | None) -> str:
     return "—" if value is None else f"{value:.1f}"
+
+
+def _limit_line(limit: dict[str, Any]) -> str:
+    def text(r: dict[str, float] | None) -> str:
+        if r is None:
+            return "none arrived"
+        return f"median {r['median']:.2f}×, p90 {r['p90']:.2f}×, worst {r['worst']:.2f}×"
+
+    line = f"  time to goal over the physical limit T* (median T* {limit['t_star_p50']:.1f} s): {text(limit['ratio'])}"
+    bands = "; ".join(f"{band} ({r['runs'] if r else 0}): {text(r)}" for band, r in limit["by_distance"].items())
+    return f"{line}\n    by start distance: {bands}" if bands else line
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -130,6 +177,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"  time budget (1.5 x straight line at the speed limit + {tb['turn_allowance']:g} s turning): median "
         f"time to goal {_num(tb['time_to_goal_p50'])} s against a median budget of {tb['budget_p50']:.1f} s; "
         f"{100 * tb['within_budget']:.1f} % of runs within their budget; longest {_num(tb['longest'])} s",
+        _limit_line(summary["time_to_limit"]),
         f"  wall time {summary['wall_time']:.2f} s, "
         f"{summary['vehicle_steps_per_second']:.3g} vehicle-steps/s (one step = one 100 ms control sample)",
     ]
