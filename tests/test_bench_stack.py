@@ -83,13 +83,14 @@ def test_fleet_bench_drives_the_trucks_it_is_asked_for_with_each_controller_and_
         p99 = float(rows[who].split("p99 ")[1].split(" ms")[0])
         figure = report.figures[figure_name]
         assert figure.value == (3.0 if p99 <= 20.0 else 0.0)
-        assert figure.met is False  # 3 trucks are short of the 50 aimed for
+        assert figure.met is False  # 3 trucks are short of the 100 aimed for
         p50 = float(rows[who].split("p50 ")[1].split(" ms")[0])
         over = report.figures[f"{who}_over_floor_p50"]
         assert over.value is not None and round(over.value, 2) == p50 and over.target == "ratio <= 1.2"
         assert over.baseline_value is not None and over.baseline_value > 0
     hybrid = report.figures["trucks_at_10hz"]
     assert report.figures["trucks_at_10hz_secured"].baseline_value == (hybrid.value or None)
+    assert "floor_p99_at_target" not in report.figures  # one size asked for: no sweep, no floor at 100 trucks
 
 
 def test_fleet_controllers_are_named_once_each() -> None:

@@ -4,6 +4,8 @@ for each controller of ``--fleet-controllers``; at the first size, the pass-thro
 each controller's p50 is held against, same run).
 
 Without ``--vehicles`` the sizes of ``--fleet-sizes`` are tried in order until one fails; with it, N alone.
+Without ``--vehicles``, when no controller reaches the target, the pass-through floor is also driven at the target
+size, in the same run: whether the simplest pipeline doing the same I/O could meet it at all.
 Several trucks share each controller and plc process (``--per-process``; one Zenoh session and a thread per
 truck), so 50 trucks are 5 + 5 service processes, a router, the bench and the emulated PLCs on one machine.
 """
@@ -22,7 +24,7 @@ from tools.bench.setpoints import percentile
 from tools.bench.stack import Bench, Trucks
 
 P99_LIMIT_MS = 20.0
-TARGET = 50
+TARGET = 100
 OVER_FLOOR_LIMIT = 1.2
 CONTROLLERS = ("hybrid", "robust")
 
@@ -54,8 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fleet-sizes",
         type=fleet_sizes,
-        default=fleet_sizes("10,20,30,40,50,60,70"),
-        help="truck counts tried in order until one fails (default 10,20,...,70)",
+        default=fleet_sizes("10,20,30,40,50,60,70,100"),
+        help="truck counts tried in order until one fails (default 10,20,...,70,100)",
     )
     parser.add_argument("--fleet-seconds", type=positive_float, default=8.0, help="timed drive per size (default 8)")
     parser.add_argument(
@@ -159,6 +161,16 @@ def run(args: argparse.Namespace) -> BenchReport:
                     target=f"ratio <= {OVER_FLOOR_LIMIT}",
                     met=value <= OVER_FLOOR_LIMIT * base,
                 )
+    if args.fleet_floor and not args.vehicles and max(best.values()) < TARGET:
+        at_target = drive_fleet(TARGET, args, pass_through=True)
+        report.notes.append(f"the floor at the target size: {at_target.row()}")
+        report.figures["floor_p99_at_target"] = Figure(
+            at_target.p(99) if at_target.latencies else None,
+            "ms",
+            target=f"<= {P99_LIMIT_MS:g} ms and no loss at {TARGET} trucks (else out of this machine's reach)",
+            met=at_target.passed,
+            why=at_target.error or None,
+        )
     if args.tls:
         controller = args.fleet_controllers[0]
         secured, _ = largest(sizes, args, report, controller, secure=True)
