@@ -52,6 +52,14 @@ os._exit(0)
 """Open a session (as ``identity`` with ``folder``'s files, or with none), put and query what ``plan`` says."""
 
 
+FORGED_EPOCH = 4_242_424_242
+"""The forged drive command's epoch, to find it by (controllers draw theirs at random from 2^62)."""
+
+
+def of(message: dict[str, Any], schema: str) -> bool:
+    return bool(message.get("schema") == f"forkfleet.{schema}")
+
+
 def speak(node: Node, endpoint: str, folder: Path | None, identity: str, plan: dict[str, Any]) -> dict[str, Any]:
     """Run ``SPEAK`` in ``node``'s namespace (its own environment: no lab credentials but those given)."""
     command = ["ip", "netns", "exec", node.netns, sys.executable, "-c", SPEAK, endpoint, str(folder or ""), identity]
@@ -126,7 +134,7 @@ def test_a_secured_site_drives_rejoins_and_keeps_a_taken_over_truck_to_itself(se
     assert as_router == {"answers": {"fleet/forklift-2/goal": 0}}, as_router
     # ... and its plc's certificate on its own router, commanding its own drive (only its controller may).
     command = DriveCommand(
-        stamp=now_ns(), vehicle="forklift-1", epoch=1, seq=1, v=0.77, delta=0.0, mode="global", pose_stamp=1
+        stamp=now_ns(), vehicle="forklift-1", epoch=FORGED_EPOCH, seq=1, v=0.5, delta=0.0, mode="global", pose_stamp=1
     )
     drive = {"put": [["fleet/forklift-1/cmd", command.to_json().decode()]]}
     as_plc = speak(truck, lab.local, lab.security, "plc/forklift-1", drive)
@@ -138,11 +146,12 @@ def test_a_secured_site_drives_rejoins_and_keeps_a_taken_over_truck_to_itself(se
     assert not lab.dead(), lab.dead()
     lab.close()  # the recorders finish their files
     at_fleet = messages(lab.recordings("fleet"), "")
-    assert any(m.get("x") == 42.25 for _, m in at_fleet), "the taken-over truck's own truth reached the fleet"
+    assert any(of(m, "Pose2D") and m["x"] == 42.25 for _, m in at_fleet), "the taken-over truck's own truth"
     everywhere = [*at_fleet, *(m for v in lab.topology.trucks for m in messages(lab.recordings(v), ""))]
-    assert not [m for _, m in everywhere if m.get("x") == 77.5], "a pose in forklift-2's name from forklift-1"
+    assert not [m for _, m in everywhere if of(m, "Pose2D") and m["x"] == 77.5], "a pose in forklift-2's name"
     assert not [m for _, m in everywhere if m.get("goal_id") in ("forged-status", "forged-goal")], "forged goal"
-    assert not [m for _, m in everywhere if m.get("source") == "forged"], "a heartbeat from a truck"
-    assert not [m for _, m in everywhere if m.get("v") == 0.77], "a drive command from the plc's identity"
+    assert not [m for _, m in everywhere if of(m, "FleetHeartbeat") and m["source"] == "forged"], "a truck's beat"
+    forged_drive = [m for _, m in everywhere if of(m, "DriveCommand") and m["epoch"] == FORGED_EPOCH]
+    assert not forged_drive, "a drive command from the plc's identity"
     statuses = messages(lab.recordings("forklift-2"), "/goal/status")
     assert any(s["goal_id"] == "across-tls" and s["state"] == "succeeded" for _, s in statuses)
