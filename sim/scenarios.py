@@ -23,6 +23,9 @@ PAPER_EXPERIMENT_START: Pose = (-5.47, 2.19, -1.414)
 RING_DISTANCES = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
 RING_BEARINGS = 12
 RING_HEADINGS = 12
+CLOSE_DISTANCES = (0.2, 0.4, 0.6)
+"""m: the close-range set's start distances (a truck re-docking after stopping short or turned), plus turns on the
+spot at the goal itself."""
 
 
 def ring_starts(
@@ -39,6 +42,13 @@ def ring_starts(
                 heading = -math.pi + 2.0 * math.pi * (h + 1) / headings
                 poses.append((d * math.cos(bearing), d * math.sin(bearing), heading))
     return tuple(poses)
+
+
+def close_starts() -> tuple[Pose, ...]:
+    """Starts within 0.6 m of a goal at the origin: the ring's bearings and headings at ``CLOSE_DISTANCES``, and
+    every heading but the goal's own at the goal (a turn on the spot)."""
+    on_the_spot = {pose[2] for pose in ring_starts((1.0,), 1)} - {0.0}
+    return ring_starts(CLOSE_DISTANCES) + tuple((0.0, 0.0, heading) for heading in sorted(on_the_spot))
 
 
 def _paper_sim(name: str, noise: MeasurementNoise, disturbance: InputDisturbance, text: str) -> Scenario:
@@ -95,6 +105,19 @@ SCENARIOS: dict[str, Scenario] = {
             f"Start poses on a ring around the goal: distances {RING_DISTANCES} m × {RING_BEARINGS} bearings × "
             f"{RING_HEADINGS} headings; experiment gains, limits, noise and motors; 120 s; at the goal within "
             "0.01 m and 0.005 rad on ground truth."
+        ),
+    ),
+    "close-range": replace(
+        EXPERIMENT,
+        name="close-range",
+        duration=120.0,
+        starts=close_starts(),
+        start=close_starts()[0],
+        tolerance=(0.01, 0.005),
+        description=(
+            f"Start poses within 0.6 m of the goal: distances {CLOSE_DISTANCES} m × {RING_BEARINGS} bearings × "
+            f"{RING_HEADINGS} headings, and every other heading at the goal itself (a turn on the spot); as the ring "
+            "otherwise."
         ),
     ),
 }

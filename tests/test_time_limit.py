@@ -67,3 +67,14 @@ def test_montecarlo_reports_every_run_slower_than_its_limit(capsys: pytest.Captu
     assert cli.main(["montecarlo", "--scenario", "ring", "--controller", "robust", "--runs", "12", "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)["time_to_limit"]
     assert printed["ratio"]["median"] > 1.0 and printed["by_distance"]
+
+
+def test_the_close_range_set_is_within_reach_and_every_heading() -> None:
+    from sim.scenarios import CLOSE_DISTANCES, close_starts, scenario
+
+    starts = np.array(close_starts())
+    distance = np.hypot(starts[:, 0], starts[:, 1])
+    assert distance.max() == pytest.approx(max(CLOSE_DISTANCES)) and len(starts) == 3 * 12 * 12 + 11
+    assert not np.any((distance < 1e-9) & (np.abs(starts[:, 2]) < 1e-9)), "no run starts at the goal itself"
+    assert len({round(h, 6) for h in starts[:, 2]}) == 12  # every heading of the ring, a turn on the spot among them
+    assert scenario("close-range").tolerance == scenario("ring").tolerance

@@ -35,7 +35,8 @@ PERCENTILES = (50, 90, 99, 100)
 TURN_ALLOWANCE = 15.0
 """s; see the module docstring."""
 DISTANCE_BANDS = ((0.0, 0.6), (0.6, 2.0), (2.0, 4.0), (4.0, float("inf")))
-"""m: start distances the ratio to T* is also given by (the first: a truck re-docking close to its goal)."""
+"""m: start distances the ratio to T* is also given by, each band up to and including its upper end (the first:
+a truck re-docking close to its goal)."""
 REST_STEERING = 0.01
 """rad over the last 10 s: at rest, the steering varies by no more than this."""
 
@@ -66,12 +67,12 @@ def time_to_limit(batch: BatchResult) -> dict[str, Any]:
     ttg = batch.metrics["time_to_goal"]
     ratio = np.where(limit > 0, ttg / np.where(limit > 0, limit, 1.0), np.nan)
     ratio = np.where(np.isfinite(ttg), ratio, np.inf)
-    distance = np.hypot(batch.starts[:, 0] - s.goal[0], batch.starts[:, 1] - s.goal[1])
+    distance = np.round(np.hypot(batch.starts[:, 0] - s.goal[0], batch.starts[:, 1] - s.goal[1]), 3)
     bands = {}
-    for low, high in DISTANCE_BANDS:
-        inside = (distance >= low) & (distance < high)
+    for low, high in DISTANCE_BANDS:  # each band holds its upper end (to the mm): a 0.6 m start is close range
+        inside = ((distance > low) | (low == 0.0)) & (distance <= high)
         if inside.any():
-            bands[f"{low:g}–{high:g} m"] = _ratio_summary(ratio[inside])
+            bands[f"{low:g}–{high:g} m" if np.isfinite(high) else f"> {low:g} m"] = _ratio_summary(ratio[inside])
     return {"t_star_p50": float(np.median(limit)), "ratio": _ratio_summary(ratio), "by_distance": bands}
 
 
