@@ -171,10 +171,18 @@ def test_paper_writes_figures_metrics_and_claims(capsys: pytest.CaptureFixture[s
         "paper-sim-random/hybrid",
         "paper-experiment/global",
         "paper-experiment/hybrid",
+        "paper-experiment/robust",
         "ring/global",
         "ring/hybrid",
         "ring/robust",
+        "close-range/hybrid",
+        "close-range/robust",
     }
+    assert (tmp_path / "time_to_limit.png").stat().st_size > 10_000
+    claims = (tmp_path / "paper.md").read_text()
+    assert "### How close to the physical limit" in claims and "| close-range, robust | 443 |" in claims
+    limit = data["montecarlo"]["ring/robust"]["time_to_limit"]
+    assert 1.0 < limit["ratio"]["median"] <= limit["ratio"]["p90"] <= limit["ratio"]["worst"]
     assert data["montecarlo"]["ring/hybrid"]["runs"] == 864
     ring = data["montecarlo"]
     assert (

@@ -60,14 +60,20 @@ def _ratio_summary(ratio: np.ndarray) -> dict[str, float | int] | None:
     }
 
 
-def time_to_limit(batch: BatchResult) -> dict[str, Any]:
-    """Each run's time to goal over its T*: median, p90 and worst (inf when a run never arrived), by distance."""
+def limit_ratios(batch: BatchResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per run: T* (s), time to goal over T* (inf for a run that never arrived) and start distance (m, to the mm)."""
     s = batch.scenario
     limit = time_limit(batch.starts, s.goal, s.params.gains.l, s.params.gains.v_max, s.motors)
     ttg = batch.metrics["time_to_goal"]
     ratio = np.where(limit > 0, ttg / np.where(limit > 0, limit, 1.0), np.nan)
     ratio = np.where(np.isfinite(ttg), ratio, np.inf)
     distance = np.round(np.hypot(batch.starts[:, 0] - s.goal[0], batch.starts[:, 1] - s.goal[1]), 3)
+    return limit, ratio, distance
+
+
+def time_to_limit(batch: BatchResult) -> dict[str, Any]:
+    """Each run's time to goal over its T*: median, p90 and worst (inf when a run never arrived), by distance."""
+    limit, ratio, distance = limit_ratios(batch)
     bands = {}
     for low, high in DISTANCE_BANDS:  # each band holds its upper end (to the mm): a 0.6 m start is close range
         inside = ((distance > low) | (low == 0.0)) & (distance <= high)

@@ -19,10 +19,14 @@ from typing import Any
 from sim.closed_loop import RunResult, Scenario, simulate, simulate_batch
 from sim.scenarios import scenario
 from tools.args import positive_int
-from tools.montecarlo import summarize
+from tools.montecarlo import limit_ratios, summarize
 
 CONTROLLERS = ("global", "hybrid")
 RING_CONTROLLERS = (*CONTROLLERS, "robust")
+LIMIT_CONTROLLERS = ("hybrid", "robust")
+"""The controllers whose time to goal is held against the physical limit T*."""
+LIMIT_TARGETS = (1.5, 2.0, 3.0)
+"""Time to goal over T* aimed for: median, p90, worst."""
 
 
 def with_controller(s: Scenario, controller: str) -> Scenario:
@@ -59,6 +63,46 @@ def _figures(out: Path, pairs: dict[str, dict[str, RunResult]]) -> list[str]:
         plot(results, out / filename, f"{title} — global (18) left, hybrid (28) right")
         made.append(filename)
     return made
+
+
+def _limit_figure(out: Path, ratios: dict[str, Any]) -> str:
+    from tools.plots import plot_limit_ratios
+
+    name = "time_to_limit.png"
+    title = "Time to goal over the physical limit T* (dotted: 1.5×, 2×, 3×)"
+    plot_limit_ratios(
+        {key.replace("/", ", "): value for key, value in ratios.items()}, out / name, title, LIMIT_TARGETS
+    )
+    return name
+
+
+def _limit_lines(mc: dict[str, Any]) -> list[str]:
+    """The ratio of time to goal to T*, per scenario and controller, by start distance."""
+
+    def cell(r: dict[str, Any] | None) -> str:
+        return "none arrived" if r is None else f"{r['median']:.2f}× / {r['p90']:.2f}× / {r['worst']:.2f}×"
+
+    lines = [
+        "",
+        "### How close to the physical limit",
+        "",
+        "T* is the fastest a run could arrive: the bang–bang rest-to-rest time (0.5 m/s² up, 1.0 m/s² braking, "
+        "1 m/s) over the drive wheel's shortest path √(D² + (l·Δθ)²), steering slew and reversals left out "
+        "(`sim/time_limit.py`), so every run takes longer. Time to goal over T*, median / p90 / worst (aimed for: "
+        f"{' / '.join(f'{t:g}×' for t in LIMIT_TARGETS)}); the close-range set starts within 0.6 m of the goal, "
+        "every bearing and heading, and turns on the spot (`time_to_limit.png`).",
+        "",
+        "| scenario, controller | runs | all | by start distance |",
+        "|---|---|---|---|",
+    ]
+    for key, summary in mc.items():
+        name, controller = key.split("/")
+        if controller not in LIMIT_CONTROLLERS or name not in ("ring", "close-range", "paper-experiment"):
+            continue
+        limit = summary["time_to_limit"]
+        bands = "; ".join(f"{band}: {cell(r)}" for band, r in limit["by_distance"].items())
+        lines.append(f"| {name}, {controller} | {summary['runs']} | {cell(limit['ratio'])} | {bands} |")
+    return lines
 
 
 HARD_CASES = {
@@ -104,13 +148,22 @@ def collect(runs: int, seed: int, ring_seeds: int = 3) -> dict[str, Any]:
     pairs = {name: run_pair(name, seed) for name in names}
     single = {name: {c: pairs[name][c].summary() for c in CONTROLLERS} for name in names}
     batches: dict[str, Any] = {}
-    for name, n in (("paper-sim-random", runs), ("paper-experiment", runs), ("ring", 0)):
-        for c in RING_CONTROLLERS if name == "ring" else CONTROLLERS:
+    ratios: dict[str, Any] = {}
+    sets = (
+        ("paper-sim-random", runs, CONTROLLERS),
+        ("paper-experiment", runs, RING_CONTROLLERS),
+        ("ring", 0, RING_CONTROLLERS),
+        ("close-range", 0, LIMIT_CONTROLLERS),
+    )
+    for name, n, controllers in sets:
+        for c in controllers:
             s = with_controller(scenario(name), c)
             count = n or len(s.starts) * ring_seeds
             started = time.perf_counter()
             batch = simulate_batch(s, count, seed=seed)
             batches[f"{name}/{c}"] = summarize(batch, time.perf_counter() - started)
+            if c in LIMIT_CONTROLLERS and name in ("ring", "close-range", "paper-experiment"):
+                ratios[f"{name}/{c}"] = limit_ratios(batch)[1]
     printed = simulate(
         replace(
             scenario("paper-experiment"),
@@ -132,6 +185,7 @@ def collect(runs: int, seed: int, ring_seeds: int = 3) -> dict[str, Any]:
         ),
         "steadiness": _steadiness(seed),
         "_pairs": pairs,
+        "_ratios": ratios,
     }
 
 
@@ -271,6 +325,8 @@ def write_markdown(data: dict[str, Any], path: Path, figures: list[str]) -> None
         "Under the constant speed error the settled robust truck is held against it by the drive law (11), a "
         "little further off than the hybrid (it settles inside half the goal's tolerance, 0.025 m here).",
         "",
+        *_limit_lines(mc),
+        "",
         "### Hard cases (hybrid beside robust)",
         "",
         "| case | hybrid: at the goal, error | robust: at the goal, error, time |",
@@ -316,7 +372,9 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     data = collect(args.runs, args.seed, args.ring_seeds)
     pairs = data.pop("_pairs")
+    ratios = data.pop("_ratios")
     figures = _figures(out, pairs)
+    figures.append(_limit_figure(out, ratios))
     hard_figures, data["hard_cases"] = _hard_cases(out, args.seed)
     figures += hard_figures
     (out / "paper.json").write_text(json.dumps(data, indent=2))

@@ -109,3 +109,32 @@ def plot_run(results: Sequence[RunResult], path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_limit_ratios(ratios: dict[str, Any], path: Path, title: str, targets: Sequence[float] = ()) -> None:
+    """The share of runs within each ratio of time to goal over T*, one curve per ``label -> ratios`` (runs that
+    never arrived count as never within), with ``targets`` marked."""
+    import numpy as np
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for label, given in ratios.items():
+        values = np.asarray(given, dtype=float)
+        done = np.sort(values[np.isfinite(values)])
+        if done.size:
+            ax.step(done, np.arange(1, done.size + 1) / values.size, where="post", label=label)
+    for target in targets:
+        ax.axvline(target, color="grey", ls=":", lw=1)
+    ax.set_xscale("log")
+    ticks = [t for t in (1, 1.5, 2, 3, 5, 10, 20, 50, 100) if t <= ax.get_xlim()[1]]
+    ax.set_xticks(ticks, [f"{t:g}×" for t in ticks])
+    ax.xaxis.set_minor_formatter(plt.NullFormatter())
+    ax.set_xlabel("time to goal / T* (the physical limit)")
+    ax.set_ylabel("share of runs within")
+    ax.set_ylim(0.0, 1.0)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
