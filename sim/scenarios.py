@@ -79,6 +79,21 @@ EXPERIMENT = Scenario(
     ),
 )
 
+
+def _start_set(name: str, starts: tuple[Pose, ...], description: str) -> Scenario:
+    """The experiment's truck, noise and motors from a set of start poses: 120 s each, at the goal within 0.01 m
+    and 0.005 rad on ground truth."""
+    return replace(
+        EXPERIMENT,
+        name=name,
+        duration=120.0,
+        starts=starts,
+        start=starts[0],
+        tolerance=(0.01, 0.005),
+        description=description,
+    )
+
+
 SCENARIOS: dict[str, Scenario] = {
     "paper-sim-none": _paper_sim("paper-sim-none", MeasurementNoise(), InputDisturbance(), "no noise"),
     "paper-sim-random": _paper_sim(
@@ -94,31 +109,19 @@ SCENARIOS: dict[str, Scenario] = {
         "constant noise and disturbances 0.01",
     ),
     "paper-experiment": EXPERIMENT,
-    "ring": replace(
-        EXPERIMENT,
-        name="ring",
-        duration=120.0,
-        starts=ring_starts(),
-        start=ring_starts()[0],
-        tolerance=(0.01, 0.005),
-        description=(
-            f"Start poses on a ring around the goal: distances {RING_DISTANCES} m × {RING_BEARINGS} bearings × "
-            f"{RING_HEADINGS} headings; experiment gains, limits, noise and motors; 120 s; at the goal within "
-            "0.01 m and 0.005 rad on ground truth."
-        ),
+    "ring": _start_set(
+        "ring",
+        ring_starts(),
+        f"Start poses on a ring around the goal: distances {RING_DISTANCES} m × {RING_BEARINGS} bearings × "
+        f"{RING_HEADINGS} headings; experiment gains, limits, noise and motors; 120 s; at the goal within "
+        "0.01 m and 0.005 rad on ground truth.",
     ),
-    "close-range": replace(
-        EXPERIMENT,
-        name="close-range",
-        duration=120.0,
-        starts=close_starts(),
-        start=close_starts()[0],
-        tolerance=(0.01, 0.005),
-        description=(
-            f"Start poses within 0.6 m of the goal: distances {CLOSE_DISTANCES} m × {RING_BEARINGS} bearings × "
-            f"{RING_HEADINGS} headings, and every other heading at the goal itself (a turn on the spot); as the ring "
-            "otherwise."
-        ),
+    "close-range": _start_set(
+        "close-range",
+        close_starts(),
+        f"Start poses within 0.6 m of the goal: distances {CLOSE_DISTANCES} m × {RING_BEARINGS} bearings × "
+        f"{RING_HEADINGS} headings, and every other heading at the goal itself (a turn on the spot); as the ring "
+        "otherwise.",
     ),
 }
 
