@@ -19,6 +19,8 @@ from services.common.zenoh_config import ZenohSettings, free_port
 from tools.bench.emulators import EmulatedPlcs, Stamps, first_after
 from tools.bench.setpoints import UNCHANGED, CommandLog, Timings, code_at, pose_for
 
+LATE = 1.0
+"""s: a setpoint written later than this after its pose counts as lost (``Trucks.interleaved``)."""
 RELAY = (
     "import sys, json, zenoh, threading\n"
     "from pathlib import Path\n"
@@ -246,28 +248,38 @@ class Trucks:
 
     def interleaved(self, hops: RawHops, samples: int, period: float = 0.1, warmup: int = 0) -> Timings:
         """One truck's pose, then a baseline round trip, every ``period`` (localisation's default 10 Hz; the plc
-        loops at its default 20 Hz); the first ``warmup`` poses and round trips are not kept."""
+        loops at its default 20 Hz); the first ``warmup`` poses and round trips are not kept. Each pose's write is
+        looked up once all are sent, so a slow one is timed as slow, not counted as lost (a write is the pose's
+        when it comes before the next pose that sets the same speed, and within ``LATE`` s)."""
         name = self.names[0]
         publisher = self.publishers[name]
         timings = Timings([], [], 0)
+        sent: list[tuple[int, float]] = []
         for k in range(warmup + samples):
             stamp, payload = pose_for(code_at(k))  # encoded before the clock starts, as the baseline's payload is
-            sent = time.time()
+            at = time.time()
             publisher.put(payload)
             time.sleep(period / 2)
-            code = self.commands.setpoint(name, stamp)
-            written = self.emulators.arrival(name, code, after=sent) if isinstance(code, int) else None
             hop = hops.ping()
             if k >= warmup:
-                if code == UNCHANGED:
-                    timings.untimed += 1
-                elif written is None:
-                    timings.missing += 1
-                else:
-                    timings.latencies.append(written - sent)
+                sent.append((stamp, at))
                 if hop is not None:
                     timings.baseline.append(hop)
             time.sleep(period / 2)
+        time.sleep(LATE)
+        arrivals = self.emulators.arrivals()[name]
+        codes = [self.commands.setpoint(name, stamp) for stamp, _ in sent]
+        for i, ((_, at), code) in enumerate(zip(sent, codes, strict=True)):
+            if code == UNCHANGED:
+                timings.untimed += 1
+                continue
+            again = next((t for (_, t), c in zip(sent[i + 1 :], codes[i + 1 :], strict=True) if c == code), None)
+            before = min(at + LATE, again) if again is not None else at + LATE
+            written = first_after(arrivals.get(code) if code is not None else None, at)
+            if written is None or written >= before:
+                timings.missing += 1
+            else:
+                timings.latencies.append(written - at)
         return timings
 
     def close(self) -> None:
