@@ -122,7 +122,7 @@ def grants(identity: str, fleet: Fleet) -> Grants:
     """What ``identity`` may do in ``fleet`` (``ValueError`` for an identity the fleet does not have)."""
     r = fleet.root
     role, _, name = identity.partition("/")
-    everyone = f"{r}/*/{ALIVE.suffix.replace('{service}', '*')}"
+    everyone = ALIVE.pattern("*", r)
     members = dict(fleet.groups).get(name)
     if role in GROUP_ROLES and members is not None:
         return _union([grants(f"{role}/{v}", fleet) for v in members])
@@ -194,7 +194,7 @@ def _onboard(role: str, vehicle: str, fleet: Fleet) -> Grants:
     black_box = Grants(put=tuple(health), subscribe=(f"{r}/{vehicle}/**",), token=tuple(token))
     if role == "blackbox":
         return black_box
-    onboard = [grants(f"{role}/{vehicle}", fleet) for role in TRUCK_ROLES]
+    onboard = [grants(f"{process}/{vehicle}", fleet) for process in TRUCK_ROLES]
     return _union([*onboard, black_box, Grants(put=(TRUTH.key(vehicle, root=r),))])
 
 
@@ -202,13 +202,12 @@ def upstream_grants(vehicle: str, fleet: Fleet) -> Grants:
     """What the fleet's router may do on ``vehicle``'s router, for the fleet's services behind it: stop and beat
     for this truck, ask its goal queryables, hear all it says and see its liveliness (and declare the fleet's)."""
     r = fleet.root
-    everyone = f"{r}/*/{ALIVE.suffix.replace('{service}', '*')}"
     return Grants(
         put=(ESTOP.key(vehicle, root=r), HEARTBEAT.key(FLEET_WIDE, root=r)),
         subscribe=(f"{r}/**",),
         query=(GOAL.key(vehicle, root=r), GOAL_CANCEL.key(vehicle, root=r)),
         token=(ALIVE.pattern(FLEET_WIDE, r),),
-        watch=(everyone,),
+        watch=(ALIVE.pattern("*", r),),
     )
 
 

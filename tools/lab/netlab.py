@@ -52,9 +52,13 @@ def missing() -> str | None:
     return f"the network lab needs {', '.join(absent)} (Debian: iproute2, iptables)" if absent else None
 
 
+def security_folder(workdir: Path) -> Path:
+    return workdir / "security"
+
+
 def secure_environment(workdir: Path) -> dict[str, str]:
     """What a command in a secured lab needs: the security folder, and its namespace's router over TLS."""
-    return {**os.environ, ENV_TLS: str(workdir / "security"), ENV_CONNECT: LOCAL_SECURE_ROUTER}
+    return {**os.environ, ENV_TLS: str(security_folder(workdir)), ENV_CONNECT: LOCAL_SECURE_ROUTER}
 
 
 def in_namespace(node: Node, args: list[str], module: str = "tools.cli") -> list[str]:
@@ -134,7 +138,7 @@ class NetLab:
 
     @property
     def security(self) -> Path:
-        return self.workdir / "security"
+        return security_folder(self.workdir)
 
     def environment(self) -> dict[str, str] | None:
         return secure_environment(self.workdir) if self.secure else None
@@ -149,16 +153,13 @@ class NetLab:
         from tools.security import folder
 
         fleet = Fleet(self.topology.trucks, onboard_routers=True)
-        upstream = self.fleet_endpoint()
-        listen = (upstream, LOCAL_SECURE_ROUTER)
+        listen = (self.fleet_endpoint(), LOCAL_SECURE_ROUTER)
+        upstream = {v: self.fleet_endpoint(self.upstream_port(v)) for v in self.topology.trucks}
         folder.make(self.security, fleet, listen=listen, hosts=(self.topology.fleet.address,), upstream=upstream)
-        if self.delay_relay:  # each truck reaches the fleet router through its relay's port instead
-            from tools.security.config import truck_router_config, truck_router_path
 
-            for vehicle in self.topology.trucks:
-                relay = self.fleet_endpoint(self.topology.relay_port(vehicle))
-                config = truck_router_config(self.security, fleet, vehicle, relay)
-                truck_router_path(self.security, vehicle).write_text(json.dumps(config) + "\n")
+    def upstream_port(self, vehicle: str) -> int:
+        """The fleet server's port a truck's router connects to: its delay relay's, with one."""
+        return self.topology.relay_port(vehicle) if self.delay_relay else ZENOH_PORT
 
     def spawn(self, node: Node, name: str, args: list[str], module: str = "tools.cli") -> subprocess.Popen[bytes]:
         """Start ``forkfleet ARGS`` in ``node``'s namespace as ``<node>/<name>``, logging to ``logs/``."""
@@ -231,8 +232,8 @@ class NetLab:
 
             router = ["router", "--config", str(truck_router_path(self.security, vehicle)), "--wifi"]
         else:
-            port = self.topology.relay_port(vehicle) if self.delay_relay else ZENOH_PORT
-            router = ["router", "--wifi", "--listen", LOCAL_ROUTER, "--connect", self.fleet_endpoint(port)]
+            upstream = self.fleet_endpoint(self.upstream_port(vehicle))
+            router = ["router", "--wifi", "--listen", LOCAL_ROUTER, "--connect", upstream]
         self.spawn(truck, "router", [*router, *(["--uplink", "eth0"] if self.uplink else [])])
         start = self.starts.get(vehicle, (0.0, 3.0 * self.topology.trucks.index(vehicle), 0.0))
         scenario = self.workdir / f"{vehicle}-scenario.json"

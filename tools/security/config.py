@@ -20,6 +20,16 @@ FLEET_FILE = "fleet.json"
 PASSWORDS = "passwords"
 
 
+NO_SCOUTING = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
+"""A secured router finds its peers by its configuration only."""
+
+
+def _link(tls: dict[str, Any]) -> dict[str, Any]:
+    """``transport/link`` of a secured router: its TLS, the fleet's message limit and queue depth."""
+    queue = {"size": {"data": DATA_QUEUE_BATCHES}}
+    return {"tls": tls, "rx": {"max_message_size": MAX_MESSAGE}, "tx": {"queue": queue}}
+
+
 def router_config(
     folder: Path,
     fleet: Fleet,
@@ -39,14 +49,8 @@ def router_config(
     config: dict[str, Any] = {
         "mode": "router",
         "listen": {"endpoints": list(listen)},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {
-            "link": {
-                "tls": tls,
-                "rx": {"max_message_size": MAX_MESSAGE},
-                "tx": {"queue": {"size": {"data": DATA_QUEUE_BATCHES}}},
-            },
-        },
+        "scouting": NO_SCOUTING,
+        "transport": {"link": _link(tls)},
         "access_control": access_control(fleet, "cert_common_names" if auth == "tls" else "usernames"),
         "low_pass_filter": size_filters(fleet),
     }
@@ -67,14 +71,8 @@ def truck_router_config(
         "mode": "router",
         "listen": {"endpoints": [listen]},
         "connect": {"endpoints": [upstream]},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {
-            "link": {
-                "tls": truck_router_tls(paths_as or folder.resolve(), vehicle),
-                "rx": {"max_message_size": MAX_MESSAGE},
-                "tx": {"queue": {"size": {"data": DATA_QUEUE_BATCHES}}},
-            },
-        },
+        "scouting": NO_SCOUTING,
+        "transport": {"link": _link(truck_router_tls(paths_as or folder.resolve(), vehicle))},
         "access_control": truck_access_control(fleet, vehicle),
         "low_pass_filter": size_filters(fleet),
     }
@@ -83,6 +81,15 @@ def truck_router_config(
 def truck_router_path(folder: Path, vehicle: str) -> Path:
     """Where a truck router's configuration is kept: ``router/<v>.json5``, beside its certificate."""
     return folder / ROUTER / f"{vehicle}.json5"
+
+
+def write_truck_router_config(
+    folder: Path, fleet: Fleet, vehicle: str, upstream: str, paths_as: Path | None = None
+) -> Path:
+    path = truck_router_path(folder, vehicle)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(truck_router_config(folder, fleet, vehicle, upstream, paths_as=paths_as)) + "\n")
+    return path
 
 
 def write_router_config(folder: Path, config: dict[str, Any]) -> Path:

@@ -4,12 +4,12 @@ secure a stack of their own (``forkfleet up --secure``, the benches), the same w
 
 from __future__ import annotations
 
-import json
 import secrets
+from collections.abc import Mapping
 from pathlib import Path
 
 from schemas.acl import Fleet
-from services.common.tls import CA_CERT, ROUTER, credentials_path
+from services.common.tls import CA_CERT, credentials_path
 from tools.security.config import (
     DEFAULT_LISTEN,
     FLEET_FILE,
@@ -18,14 +18,13 @@ from tools.security.config import (
     load_fleet,
     router_config,
     save_fleet,
-    truck_router_config,
-    truck_router_path,
     write_router_config,
+    write_truck_router_config,
 )
 from tools.security.pki import (
     CA_KEY,
-    ROUTER_NAMES,
     Authority,
+    identity_hosts,
     issue,
     issue_router,
     load_authority,
@@ -52,11 +51,12 @@ def make(
     auth: Auth = "tls",
     days: int = 365,
     paths_as: Path | None = None,
-    upstream: str | None = None,
+    upstream: str | Mapping[str, str] | None = None,
 ) -> tuple[str, ...]:
     """Everything ``fleet`` needs in ``folder``, signed by ``ca`` (default: the folder's own CA, kept when it is
     there, else a new development CA); returns the names the router's certificate is good for. A fleet with
-    ``onboard_routers`` also gets each truck router's configuration, connecting to the fleet's at ``upstream``."""
+    ``onboard_routers`` also gets each truck router's configuration, connecting to the fleet's at ``upstream``
+    (one endpoint for every truck, or each truck's own)."""
     if fleet.onboard_routers and (upstream is None or auth != "tls"):
         raise ValueError("trucks with routers of their own need the fleet router's tls/ endpoint and mutual TLS")
     folder.mkdir(parents=True, exist_ok=True, mode=0o700)
@@ -67,8 +67,7 @@ def make(
     issue_router(ca, folder, hosts=names, days=days)
     if auth == "tls":
         for identity in fleet.identities():
-            onboard_router = identity.startswith(f"{ROUTER}/")  # it listens on its truck's loopback too
-            issue(ca, identity, folder, days=days, hosts=ROUTER_NAMES if onboard_router else ())
+            issue(ca, identity, folder, days=days, hosts=identity_hosts(identity))
     else:
         _passwords(folder, fleet.identities())
     write_config(folder, fleet, listen, auth, paths_as, upstream)
@@ -81,16 +80,15 @@ def write_config(
     listen: tuple[str, ...],
     auth: Auth,
     paths_as: Path | None = None,
-    upstream: str | None = None,
+    upstream: str | Mapping[str, str] | None = None,
 ) -> None:
-    """The router's configuration for ``fleet`` (and each truck router's, with ``upstream``) and the fleet
-    itself, into ``folder``."""
+    """The router's configuration for ``fleet`` (and each truck router's, with ``upstream``: one endpoint or
+    each truck's own) and the fleet itself, into ``folder``."""
     write_router_config(folder, router_config(folder, fleet, listen or (DEFAULT_LISTEN,), auth, paths_as))
     if fleet.onboard_routers and upstream is not None:
         for vehicle in fleet.vehicles:
-            path = truck_router_path(folder, vehicle)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(truck_router_config(folder, fleet, vehicle, upstream, paths_as=paths_as)) + "\n")
+            endpoint = upstream if isinstance(upstream, str) else upstream[vehicle]
+            write_truck_router_config(folder, fleet, vehicle, endpoint, paths_as)
     save_fleet(folder, fleet)
 
 

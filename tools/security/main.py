@@ -31,7 +31,7 @@ from schemas.acl import Fleet
 from services.common.tls import CA_CERT, ROUTER, check_identity
 from tools.security import folder
 from tools.security.config import DEFAULT_LISTEN, load_fleet
-from tools.security.pki import CA_KEY, Authority, issue, issue_router, load_authority, router_hosts
+from tools.security.pki import CA_KEY, Authority, identity_hosts, issue, issue_router, load_authority, router_hosts
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -122,9 +122,7 @@ def reissue(args: argparse.Namespace) -> int:
     if identity == ROUTER:
         path = issue_router(ca, args.out, hosts=router_hosts(tuple(args.host)), days=args.days)
     else:
-        onboard_router = identity.startswith(f"{ROUTER}/")  # a truck's router: it listens on board too
-        hosts = router_hosts(tuple(args.host)) if onboard_router else ()
-        path = issue(ca, identity, args.out, days=args.days, hosts=hosts)
+        path = issue(ca, identity, args.out, days=args.days, hosts=identity_hosts(identity, tuple(args.host)))
     print(f"{path}: new certificate and key for {identity}; restart that process to use them")
     return 0
 

@@ -161,6 +161,12 @@ def router_hosts(extra: tuple[str, ...] = ()) -> tuple[str, ...]:
     return tuple(dict.fromkeys((*ROUTER_NAMES, *extra)))
 
 
+def identity_hosts(identity: str, extra: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The names an identity's certificate is good for: a router's (the fleet's, or a truck's, which listens on
+    its truck's loopback too) the router names and ``extra``; anyone else's none."""
+    return router_hosts(extra) if identity == ROUTER or identity.startswith(f"{ROUTER}/") else ()
+
+
 def issue_router(ca: Authority, folder: Path, hosts: tuple[str, ...] = ROUTER_NAMES, days: int = 365) -> Path:
     return issue(ca, ROUTER, folder, days=days, hosts=hosts)
 
