@@ -202,19 +202,25 @@ def _wait(predicate: Callable[[], bool], timeout: float, interval: float = 0.02)
     return False
 
 
-def prepare(lab: FaultLab) -> None:
+def prepare(lab: FaultLab) -> list[str]:
     """No goal, the truck at rest at the start pose, the controller taking its poses, the PLC link exchanging (a
-    link the last fault broke may take a few seconds to come back: that was the last fault's to judge)."""
-    _wait(lambda: time.monotonic() - lab.feedback_at < 0.3, 30.0)
+    link the last fault broke may take a few seconds to come back: that was the last fault's to judge). Returns
+    what could not be established."""
+    unmet = []
+    if not _wait(lambda: time.monotonic() - lab.feedback_at < 0.3, 30.0):
+        unmet.append("no plc feedback within 30 s")
     lab.request("cancel")
-    _wait(lambda: lab.speed() == 0.0, 10.0)
+    if not _wait(lambda: lab.speed() == 0.0, 10.0):
+        unmet.append("the truck not at rest within 10 s")
     x, y, _ = lab.truck.pose()
     if math.hypot(x - START[0], y - START[1]) > 0.2:
         placed = time.monotonic()
         lab.truck.place(*START)
         # The controller refuses the jump as implausible (five poses), then takes the new place as its reference.
         _wait(lambda: any("implausible" in s.reason for s in list(lab.states)[-20:]), 3.0)
-        _wait(lambda: time.monotonic() - placed > 0.3 and bool(lab.states) and not lab.states[-1].reason, 3.0)
+        if not _wait(lambda: time.monotonic() - placed > 0.3 and bool(lab.states) and not lab.states[-1].reason, 3.0):
+            unmet.append("the controller did not take the new start within 3 s")
+    return unmet
 
 
 def drive(lab: FaultLab, goal_id: str) -> float | None:
@@ -231,15 +237,17 @@ def start_driving(lab: FaultLab, out: Outcome) -> tuple[str, float | None]:
     """The truck prepared and driving a goal at about 1 m/s: the precondition of an outage, not what it tests.
     Tried twice: the simulated PLC link, after the case before broke it, sometimes takes its plc longer to reopen
     than ``prepare`` waits (said in the outcome's notes, and a problem when the second try fails too)."""
+    began = time.monotonic()
     for attempt in (1, 2):
-        prepare(lab)
+        tried = time.monotonic()
+        unmet = prepare(lab)
         goal_id = f"f-{uuid.uuid4().hex[:6]}"
         if (at_speed := drive(lab, goal_id)) is not None:
             return goal_id, at_speed
-        if attempt == 1:
-            final = lab.final(goal_id)
-            out.notes.append(f"first try did not reach 0.8 m/s ({final.reason if final else 'no status'}): again")
-    out.problems.append("the truck did not reach 0.8 m/s before the fault (twice)")
+        final = lab.final(goal_id)
+        why = ", ".join([*unmet, f"the goal {final.state}: {final.reason}" if final else "no final goal status"])
+        out.notes.append(f"try {attempt} did not reach 0.8 m/s ({why}; {lab.diagnosis(tried)})")
+    out.problems.append(f"the truck did not reach 0.8 m/s before the fault (twice, {time.monotonic() - began:.0f} s)")
     return goal_id, None
 
 

@@ -31,6 +31,7 @@ from schemas import (
     DriveCommand,
     Goal,
     GoalStatus,
+    Health,
     MessageRejected,
     decode,
     now_ns,
@@ -280,3 +281,41 @@ class FaultLab:
 
     def put(self, key: str, payload: bytes) -> None:
         self.session.put(key, payload)
+
+    # -- what went wrong -------------------------------------------------------------------------------------------
+    def diagnosis(self, since: float) -> str:
+        """What the lab knows about the truck's chain since ``since`` (monotonic s), for a case whose precondition
+        failed: how old the plc's last feedback is, its exchange counters, which service processes have exited,
+        and the services' last warnings."""
+        parts = [f"last plc feedback {time.monotonic() - self.feedback_at:.1f} s ago"]
+        health = self.latest_health("plc")
+        if health is not None:
+            counters = {k: v for k, v in health.counters.items() if not k.startswith("zero:")}
+            parts.append(f"plc counters {counters}")
+        exited = [f"{name} (exit {proc.returncode})" for name, proc in self.procs.items() if proc.poll() is not None]
+        if exited:
+            parts.append(f"exited: {', '.join(exited)}")
+        self._log.flush()
+        began = time.time() - (time.monotonic() - since)
+        warnings = [line[24:160] for line in _log_lines(self.folder / "lab.log", began) if " WARNING " in line]
+        if warnings:  # the last four different ones
+            parts.append("last warnings: " + " | ".join(list(dict.fromkeys(reversed(warnings)))[:4][::-1]))
+        return "; ".join(parts)
+
+    def latest_health(self, service: str) -> Health | None:
+        """The last valid health message of ``service`` on the truck that the lab's session saw."""
+        key = f"fleet/{VEHICLE}/health/{service}"
+        with self.witness._lock:
+            payloads = [payload for _, k, payload in reversed(self.witness.seen) if k == key][:5]
+        for payload in payloads:
+            with contextlib.suppress(MessageRejected):
+                return decode(Health, payload)
+        return None
+
+
+def _log_lines(path: Path, since: float) -> list[str]:
+    """The log's timestamped lines written at or after ``since`` (Unix s)."""
+    stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(since))
+    with contextlib.suppress(OSError):
+        return [line for line in path.read_text(errors="replace").splitlines() if line[:19] >= stamp]
+    return []
