@@ -88,7 +88,8 @@ def test_a_goal_abeam_does_not_stall_the_truck() -> None:
     )[1]
     assert abs(float(hybrid.v)) < 1e-9
     # (the wheel still straight: the steering-rate awareness scales the floor down while it turns)
-    assert abs(float(out.v)) >= OPTIONS.steer_gap_floor * OPTIONS.abeam_share * OPTIONS.speed_gain * 2.0 - 1e-9
+    floor = min(OPTIONS.abeam_share * OPTIONS.speed_gain * 2.0, EXP.v_max)  # k ρ share, at most the speed limit
+    assert abs(float(out.v)) >= OPTIONS.steer_gap_floor * floor - 1e-9
     assert abs(float(out.delta)) > 0.0
 
 
@@ -96,8 +97,14 @@ def test_off_axis_starts_go_via_the_staging_pose() -> None:
     state, _ = step(robust_initial_state(), 0.0, -2.0, math.pi / 2)
     assert int(state.phase) == Mode.STAGING and int(state.reason) == Reason.OFF_AXIS
     sx, sy, st = staging_pose(SCALAR, (0.0, 0.0, 0.0), state.staging_side, state.staging_distance)
-    assert (float(sx), float(sy), float(st)) == (-OPTIONS.staging_distance, 0.0, 0.0)
+    # On the goal's axis, on the side the quickest curve reaches (``test_robust_curve``) ...
+    assert (abs(float(sx)), float(sy), float(st)) == (OPTIONS.staging_distance, 0.0, 0.0) and state.curve
     assert Reason(int(state.reason)).text.startswith("off the goal's approach cone")
+    # ... and without curves, the side the truck is on (rotate, translate, rotate there).
+    no_curves = replace(PARAMS, robust=replace(OPTIONS, curve_curvature_max=0.0))
+    state, _ = robust_step(robust_initial_state(), (0.0, -2.0, math.pi / 2), Goal2D(*GOAL), no_curves, 0.1, (0.0, 0.0))
+    sx, sy, st = staging_pose(SCALAR, (0.0, 0.0, 0.0), state.staging_side, state.staging_distance)
+    assert (float(sx), float(sy), float(st)) == (-OPTIONS.staging_distance, 0.0, 0.0) and not state.curve
 
 
 def test_on_the_axis_the_local_law_runs_with_a_speed_above_the_deadband_then_exactly_zero() -> None:

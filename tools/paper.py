@@ -292,11 +292,12 @@ def write_markdown(data: dict[str, Any], path: Path, figures: list[str]) -> None
         "the position converges long before the heading, so the truck comes to rest with a heading error, and a "
         "goal behind the truck makes the law steer to the stop instead of reversing.",
         "",
-        "The `robust` mode (`services/controller/robust.py`, beyond the paper) keeps the paper's laws and adds: a "
+        "The `robust` mode (`services/controller/robust/`, beyond the paper) keeps the paper's laws and adds: a "
         "pose estimate on the odometry (8 mm NAV200 noise is a docking tolerance); the direction of travel chosen "
         "per goal; a speed floor out of the abeam stall; a corridor on the goal's axis where the local law (25) "
-        "runs on the heading error towards the axis; a staging pose on the axis, reached by pivoting at full lock, "
-        "driving, and pivoting again, for starts off the approach cone and for arrivals with the heading off; a "
+        "runs on the heading error towards the axis; a staging pose on the axis for starts off the approach cone "
+        "and for arrivals with the heading off, reached along the quickest gentle curve (either side of the goal, "
+        "either way of travel) or else by pivoting at full lock, driving, and pivoting again; a "
         "settled state (zero speed below the deadband, steering held); steering-rate and deadband awareness. "
         f"Median time to goal {'is' if median_ok else 'is not'} within its budget "
         f"({_fmt(rob['time_budget']['time_to_goal_p50'], 1)} s against {rob['time_budget']['budget_p50']:.1f} s; "
@@ -305,7 +306,8 @@ def write_markdown(data: dict[str, Any], path: Path, figures: list[str]) -> None
         + ", ".join(
             f"{d} m {100 * share:.0f} %" for d, share in rob["time_budget"]["within_budget_by_distance"].items()
         )
-        + ": the short runs pay the two pivots and the corridor's last metre on a small straight-line time.",
+        + ": the short runs pay the way to the staging pose and the corridor's last metre on a small straight-line "
+        "time.",
         "",
         "### Steadiness under the paper's disturbances (60 s runs)",
         "",

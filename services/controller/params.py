@@ -86,9 +86,9 @@ class RobustOptions:
     ..."""
     direction_hold: float = 2.0
     """... and never within this many ε_p of the target."""
-    speed_gain: float = 0.75
+    speed_gain: float = 1.69
     """Outside Ω_l, v = this gain × ρ cos α in place of k_v (the law's steering is unchanged), 1/s."""
-    staging_speed_gain: float = 1.5
+    staging_speed_gain: float = 2.25
     """On the straight leg to the staging pose, |v| ≤ this gain × the distance left, 1/s."""
     braking: float = 0.5
     """Deceleration the speed profile plans with: |v| ≤ √(2 a ρ), m/s² (the truck brakes at 1.0)."""
@@ -96,20 +96,20 @@ class RobustOptions:
     """|α| beyond which the truck pivots at full lock towards its target, rad ..."""
     pivot_exit: float = 0.8
     """... until |α| is below this, rad."""
-    pivot_enter_staging: float = 0.6
+    pivot_enter_staging: float = 0.36
     """On the way to the staging pose, the truck pivots to face it when it is further off than this, rad ..."""
     pivot_exit_staging: float = 0.1
     """... until within this, rad; and within ``staging_align_radius`` of it, pivots to the goal's heading when
     further off than ``staging_heading``."""
     staging_align_radius: float = 0.25
-    staging_heading: float = 0.2
-    pivot_lock: float = 0.9
+    staging_heading: float = 0.3
+    pivot_lock: float = 0.54
     """The pivot drives once the wheel is past this share of the steering stop."""
     pivot_speed: float = 1.0
     """Wheel speed while pivoting, m/s ..."""
     pivot_gain: float = 3.0
     """... and at most this × the heading still to turn, m/s per rad."""
-    unwind_tolerance: float = 0.3
+    unwind_tolerance: float = 1.2
     """After a pivot the truck stands until its wheel is this close to the angle the next leg asks for, rad."""
     carrot_distance: float = 2.0
     """The global law steers to the point this far ahead on the target's axis (0: to the target itself), m."""
@@ -119,7 +119,7 @@ class RobustOptions:
     """The least speed commanded while moving, above the drive deadband, m/s."""
     local_speed_gain: float = 0.5
     """Inside Ω_l, |v| = this gain × the distance along the heading (above ``creep_speed``), 1/s."""
-    approach_cone: float = 0.5
+    approach_cone: float = 0.3
     """A truck whose bearing to the goal is further than this off the goal's axis goes via the staging pose, rad."""
     final_braking: float = 0.1
     """Inside Ω_l, |v| ≥ √(2 a d) with this a at distance d from the goal along the heading, m/s² (0: off)."""
@@ -129,7 +129,7 @@ class RobustOptions:
     """Speeds below this do not move the truck (the PLC's drive deadband): commanded as exactly zero, m/s."""
     stop_distance: float = 0.002
     """Inside Ω_l, zero speed once the goal is this close along the heading, m."""
-    steer_gap_band: float = 0.6
+    steer_gap_band: float = 0.9
     """The speed is scaled by 1 − |δ_wanted − δ_wheel| / this band, rad ..."""
     steer_gap_floor: float = 0.25
     """... but not below this share."""
@@ -137,16 +137,16 @@ class RobustOptions:
     """Steering command slew limit, rad/s (the steering motor's rate)."""
     reapproach_radius: float = 0.3
     """Closer than this to the goal outside Ω_l (heading off): re-approach, m."""
-    off_axis_distance: float = 1.2
+    off_axis_distance: float = 0.0
     """A start further than this from the goal and off its approach cone goes via the staging pose, m."""
-    stop_wait: float = 0.5
+    stop_wait: float = 0.3
     """Stopped this long at the goal outside the settle tolerance: re-approach, s."""
     staging_distance: float = 1.5
-    corridor_length: float = 2.0
+    corridor_length: float = 1.2
     """The local law also runs in a corridor this long on the goal's axis, m ..."""
-    corridor_lateral: float = 0.15
+    corridor_lateral: float = 0.09
     """... this wide either side, m ..."""
-    corridor_heading: float = 0.3
+    corridor_heading: float = 0.18
     """... for a truck heading within this of the goal's heading × min(1, ρ / 1 m), rad ..."""
     corridor_heading_min: float = 0.02
     """... but at least this (the local law has too little travel left to turn out more near the goal), rad.
@@ -157,21 +157,31 @@ class RobustOptions:
     corridor_speed_share: float = 0.5
     """The corridor's speed gain is at most this share of the lateral rate below (the offset shrinks faster than
     the distance)."""
-    axis_rate_share: float = 0.5
+    axis_rate_share: float = 0.3
     """The corridor's heading reference −atan(k_y y) towards the axis uses k_y = r / |v|, the lateral offset
     decaying at r = this share of the local law's heading rate k_θ / k_v ..."""
     axis_gain_max: float = 8.0
     """... at most this k_y, 1/m; the reference fades out from ε_p down to ``axis_fade_start`` × ε_p (inside,
     the paper's (25) exactly)."""
     axis_fade_start: float = 0.5
-    trim_distance: float = 0.5
+    trim_distance: float = 0.3
     """A truck stopped on the axis with only a small heading error backs off this far and comes in again, m."""
     trim_lateral: float = 0.004
     """... if its lateral offset is below this (else it re-approaches from the staging pose), m."""
-    staging_exit: float = 0.5
+    staging_exit: float = 0.3
     """On the way to the staging pose, the goal is approached once inside this share of its corridor (and
     further from it than ``staging_skip_share`` × the staging distance)."""
-    staging_skip_share: float = 0.5
+    staging_skip_share: float = 0.3
+    curve_curvature_max: float = 4.5
+    """The curved approach (``robust.curve``) drives a curve to the staging pose only if its curvature stays
+    within this, 1/m (0: never) ..."""
+    curve_turn_max: float = 3.75
+    """... and it turns by at most this in all, rad ..."""
+    curve_tangent: float = 1.0
+    """... its end tangents this many chords long; the truck steers to the point this far along it, m: ..."""
+    curve_lookahead: float = 0.5
+    curve_acceleration: float = 0.5
+    """The drive's acceleration the curves are priced with, m/s²."""
     pursuit_min_distance: float = 0.05
     """The staging leg's pure pursuit steers for at least this distance (no infinite curvature on arrival), m."""
     direction_margin: float = 0.3

@@ -12,9 +12,12 @@ arrays (a batch of trucks); ``step.robust_step`` is one sample:
 4. **Corridor** (``manoeuvres.corridor``): on the goal's axis, the local law (25) on the heading error towards the
    axis; inside the paper's Ω_l, (25) exactly. The speed stays above the motor deadband until the goal is within
    ``stop_distance`` along the heading, where it is exactly zero.
-5. **Staging leg** (``manoeuvres.staging_leg``): rotate, translate, rotate to the staging pose, then the corridor.
-   Taken when the start is off the goal's approach cone, when the truck reaches the goal's position with its heading
-   off, or stops at the goal outside the tolerance (a short ``trim`` move when only a small heading error is left).
+5. **Staging** via a pose on the goal's axis, then the corridor: taken when the start is off the goal's approach
+   cone, when the truck reaches the goal's position with its heading off, or stops at the goal outside the
+   tolerance (a short ``trim`` move when only a small heading error is left). The way there is the quickest
+   gentle curve (``curve``: either side of the goal, either way of travel, driven while the heading turns), or,
+   when no curve is gentle and near the staging pose, the staging leg (``manoeuvres.staging_leg``: rotate,
+   translate, rotate).
 6. **Settled** after ``dwell`` inside half the goal's tolerance: the drive law (11), exactly zero below twice the
    motor deadband (a truck on its brake stands; one pushed by a constant speed error is held against it, as the
    paper's hybrid holds it), steering held; it resumes only beyond ``release`` × that band.

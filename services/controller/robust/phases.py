@@ -6,10 +6,13 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from services.common.numeric import Flag, Ops, Real
 from services.controller.law import Navigation
 from services.controller.modes import Mode, Reason
 from services.controller.params import Gains, RobustOptions
+from services.controller.robust.curve import choose_curve
 from services.controller.robust.state import Count, RobustState
 
 
@@ -31,6 +34,12 @@ class Motion(NamedTuple):
     """At the staging pose with the goal's heading."""
     skip_staging: Flag
     """Inside the goal's corridor on the way to the staging pose."""
+    on_curve: Flag
+    """Staging along the curved approach this sample."""
+    pose: tuple[Real, Real, Real]
+    """The estimate ..."""
+    goal: tuple[Real, Real, Real]
+    """... and the goal (for the curve a re-approach takes)."""
 
 
 class Phases(NamedTuple):
@@ -43,6 +52,8 @@ class Phases(NamedTuple):
     staging_side: Real
     staging_distance: Real
     reapproaches: Count
+    curve: Flag
+    curve_reverse: Flag
 
 
 def settle_band(options: RobustOptions, tolerance: tuple[float, float] | None) -> tuple[float, float]:
@@ -80,13 +91,17 @@ def next_phase(
     side = xp.where(reapproach.start, reapproach.side, state.staging_side)
     distance = xp.where(reapproach.start, reapproach.distance, state.staging_distance)
     reapproaches = xp.where(reapproach.start, state.reapproaches + 1, state.reapproaches)
+    curve = xp.where(reapproach.start, reapproach.curve, motion.on_curve)
+    curve_reverse = xp.where(reapproach.start, reapproach.curve_reverse, state.curve_reverse)
     reason = xp.where(reapproach.start, reapproach.reason, reason)
     phase = xp.where(reapproach.start, Mode.STAGING, phase)
 
     # The staging pose is only a way into the goal's corridor: once in it, approach the goal.
     staging_reached = staging & (motion.aligned | motion.skip_staging)
     staging_late = staging & xp.logical_not(staging_reached) & (state.phase_time + dt > options.staging_timeout)
-    phase = xp.where(staging & xp.logical_not(staging_reached) & xp.logical_not(staging_late), Mode.STAGING, phase)
+    still_staging = staging & xp.logical_not(staging_reached) & xp.logical_not(staging_late)
+    phase = xp.where(still_staging, Mode.STAGING, phase)
+    curve = curve & (reapproach.start | still_staging)
     reason = xp.where(staging_reached, Reason.ON_STAGING, xp.where(staging_late, Reason.STAGING_TIMEOUT, reason))
 
     arrive = xp.logical_not(settled_before) & (settle_time >= options.dwell)
@@ -96,7 +111,10 @@ def next_phase(
     reason = xp.where(arrive, Reason.ARRIVED, xp.where(disturbed, Reason.DISTURBED, reason))
     reapproaches = xp.where(disturbed, 0, reapproaches)
     phase_time = xp.where(phase != state.phase, 0.0, state.phase_time + dt)
-    return Phases(phase, reason, settled, settle_time, stopped_time, phase_time, side, distance, reapproaches)
+    return Phases(
+        phase, reason, settled, settle_time, stopped_time, phase_time, side, distance, reapproaches,
+        curve & xp.logical_not(settled), curve_reverse,
+    )  # fmt: skip
 
 
 class Reapproach(NamedTuple):
@@ -104,6 +122,8 @@ class Reapproach(NamedTuple):
     side: Real
     distance: Real
     reason: Count
+    curve: Flag
+    curve_reverse: Flag
 
 
 def _reapproach(
@@ -133,4 +153,10 @@ def _reapproach(
     distance = xp.where(trim, options.trim_distance, options.staging_distance)
     why = xp.where(heading_bad, Reason.HEADING_AT_GOAL, xp.where(trim, Reason.TRIM, Reason.STOPPED_OFF_TOLERANCE))
     reason = xp.where(off_axis, Reason.OFF_AXIS, why)
-    return Reapproach(start, side, distance, reason)
+    # Where a gentle curve reaches a staging pose, the quickest one decides the side (a trim backs off straight).
+    if not np.any(start):  # (priced only when some truck starts a re-approach)
+        return Reapproach(start, side, distance, reason, False, False)
+    bend = choose_curve(xp, motion.pose, motion.goal, distance, gains, options)
+    use = bend.found & xp.logical_not(trim)
+    side = xp.where(use, bend.side, side)
+    return Reapproach(start, side, distance, reason, use, use & bend.reverse)

@@ -43,6 +43,10 @@ class RobustState:
     reapproaches: Count = 0
     pivot: Flag = False
     unwind: Flag = False
+    curve: Flag = False
+    """Staging along the curved approach (``robust.curve``) ..."""
+    curve_reverse: Flag = False
+    """... in reverse."""
 
 
 def robust_initial_state(shape: tuple[int, ...] = ()) -> RobustState:
@@ -71,4 +75,6 @@ def robust_initial_state(shape: tuple[int, ...] = ()) -> RobustState:
         reapproaches=np.zeros(shape, dtype=np.int64),
         pivot=false,
         unwind=false,
+        curve=false,
+        curve_reverse=false,
     )

@@ -6,11 +6,14 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from services.common.numeric import SCALAR, Flag, Ops, Real, backend
 from services.controller.command import Command, Goal2D, Odometry, Pose
 from services.controller.law import Navigation, lyapunov_global, lyapunov_local, navigation, steer_global, steer_local
 from services.controller.modes import Mode
 from services.controller.params import ControlParams, Gains, RobustOptions
+from services.controller.robust.curve import CurveLeg, curve_leg
 from services.controller.robust.direction import choose_direction
 from services.controller.robust.estimator import filter_pose
 from services.controller.robust.manoeuvres import (
@@ -72,6 +75,8 @@ def robust_step(
         reapproaches=phases.reapproaches,
         pivot=drive.pivot,
         unwind=drive.unwind,
+        curve=phases.curve,
+        curve_reverse=phases.curve_reverse,
     )
     to_goal = drive.motion.to_goal
     command = Command(
@@ -123,14 +128,23 @@ def _drive(
         v_frame, delta_frame = 0.0, 0.0  # the staging leg's below
     else:
         v_frame, delta_frame = _lane_command(xp, lane, nav, nav_c, last_sign, gains, options)
+    on_curve: Flag
     if one and not staging:
-        leg = NO_LEG
+        leg, on_curve, bend = NO_LEG, False, NO_CURVE
     else:
         leg = staging_leg(xp, estimate, (sx, sy, st), gt, state.reverse, staging, gains, options)
-    reverse = xp.where(staging, leg.reverse, reverse)
+        if np.any(staging & state.curve):
+            stop_there = (state.staging_side < 0.0) != state.curve_reverse  # the direction changes there
+            bend = curve_leg(
+                xp, estimate, (sx, sy, st), state.curve_reverse, stop_there, state.staging_distance, gains, options
+            )
+            on_curve = staging & state.curve & bend.active
+        else:
+            bend, on_curve = NO_CURVE, staging & False
+    reverse = xp.where(staging, xp.where(on_curve, state.curve_reverse, leg.reverse), reverse)
     frame_sign = xp.where(reverse, -1.0, 1.0)
-    v_frame = xp.where(staging, leg.v, v_frame)
-    delta_frame = xp.where(staging, leg.delta, delta_frame)
+    v_frame = xp.where(staging, xp.where(on_curve, bend.v, leg.v), v_frame)
+    delta_frame = xp.where(staging, xp.where(on_curve, bend.delta, leg.delta), delta_frame)
     pivot_enter = xp.where(leg.aligning, options.staging_heading, options.pivot_enter_staging)
     turn = pivot(
         xp,
@@ -139,7 +153,7 @@ def _drive(
         leave=xp.where(staging, options.pivot_exit_staging, options.pivot_exit),
         was_pivot=state.pivot,
         was_unwind=state.unwind,
-        allowed=xp.logical_not(lane.local),
+        allowed=xp.logical_not(lane.local) & xp.logical_not(on_curve),
         wheel=frame_sign * wheel_angle,
         v=v_frame,
         delta=delta_frame,
@@ -169,12 +183,17 @@ def _drive(
         turning=turn.active | turn.unwind,
         aligned=aligned,
         skip_staging=skip,
+        on_curve=on_curve,
+        pose=estimate,
+        goal=goal,
     )
     return Drive(motion, frame_sign * turn.delta, frame_sign, turn.active, turn.unwind)
 
 
 NO_LEG = StagingLeg(reverse=False, v=0.0, delta=0.0, turn_error=0.0, aligning=False, align_error=0.0)
-"""What the staging leg gives a truck that is not staging (its values are not used then)."""
+"""What the staging leg gives a truck that is not staging (its values are not used then) ..."""
+NO_CURVE = CurveLeg(active=False, v=0.0, delta=0.0)
+"""... and the curved approach."""
 
 
 def _lane_command(
