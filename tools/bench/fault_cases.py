@@ -265,12 +265,21 @@ def stopping_distance(v0: float, grace: float = 0.0) -> float:
 
 
 def judge_stop(out: Outcome, samples: list[Sample], injected: float, lifted: float, v0: float) -> None:
-    zero = next((s for s in samples if s.t >= injected and s.setpoint == 0.0), None)
+    """The stop is the zero setpoint that lasts until the fault is lifted: it must start within ``ZERO_WITHIN``
+    (after the fault's grace), and no cycle after that may drive. A zero before it (a late command the PLC
+    refused, inside the comms-loss grace) is safe, and said in the notes."""
+    outage = [s for s in samples if injected <= s.t <= lifted]
+    last_drive = max((s.t for s in outage if s.setpoint != 0.0), default=-math.inf)
+    zero = next((s for s in outage if s.setpoint == 0.0 and s.t > last_drive), None)
     if zero is None:
-        out.problems.append("the setpoint never went to zero")
+        out.problems.append("the setpoint was not zero when the fault was lifted")
         return
     out.zero_after = zero.t - injected
-    out.nonzero_in_outage = sum(1 for s in samples if zero.t < s.t <= lifted and s.setpoint != 0.0)
+    deadline = injected + out.grace + ZERO_WITHIN
+    out.nonzero_in_outage = sum(1 for s in outage if s.t > deadline and s.setpoint != 0.0)
+    dip = next((s for s in outage if s.setpoint == 0.0 and s.t < zero.t), None)
+    if dip is not None:
+        out.notes.append(f"a zero setpoint {dip.t - injected:.2f} s in, then driving again until the stop")
     still = next((s for s in samples if s.t >= injected and s.speed == 0.0), None)
     start = next(s for s in samples if s.t >= injected)
     out.allowed = stopping_distance(v0, out.grace)
