@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from services.common.limits import rest_to_rest_time as bang_bang
 from sim.motors import MotorLimits
 
 
@@ -35,10 +36,7 @@ def rest_to_rest_time(path: ArrayLike, accel: float, brake: float, v_max: float)
     s = np.asarray(path, dtype=float)
     if np.any(s < 0) or not np.all(np.isfinite(s)):
         raise ValueError("a path must be finite and >= 0")
-    reach = v_max**2 / (2 * accel) + v_max**2 / (2 * brake)
-    cruise = s / v_max + v_max / (2 * accel) + v_max / (2 * brake)
-    peak = np.sqrt(2 * s * accel * brake / (accel + brake))
-    result: NDArray[np.float64] = np.where(s >= reach, cruise, peak / accel + peak / brake)
+    result: NDArray[np.float64] = np.asarray(bang_bang(s, accel, brake, v_max), dtype=float)
     return result
 
 

@@ -1,4 +1,5 @@
-"""The truck's drive and steering limits, and the one clamp that every command passes (controller and plc)."""
+"""The truck's drive and steering limits, the one clamp that every command passes (controller and plc), and the
+fastest a drive within such limits covers a distance."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import math
 from dataclasses import dataclass
 
 from schemas.vehicle import PAPER_TRUCK as PAPER_PROFILE
+from services.common.numeric import Real, backend
 
 
 @dataclass(frozen=True)
@@ -39,3 +41,15 @@ class DriveLimits:
 
 PAPER_TRUCK = DriveLimits(v_max=PAPER_PROFILE.drive.v_max, delta_max=PAPER_PROFILE.steering.delta_max)
 """The limits of the default profile, the paper's truck: |v| ≤ 1 m/s, |δ| ≤ 1.48 rad."""
+
+
+def rest_to_rest_time(path: Real, accel: float, brake: float, v_max: float) -> Real:
+    """The bang–bang time to cover ``path`` m from rest to rest (floats or arrays), s: path / v_max + v_max / 2a +
+    v_max / 2b once top speed is reached, else the triangular profile v_p / a + v_p / b, v_p = √(2 s a b / (a + b)).
+    """
+    xp = backend(path)
+    reach = v_max**2 / (2 * accel) + v_max**2 / (2 * brake)
+    cruise = path / v_max + v_max / (2 * accel) + v_max / (2 * brake)
+    peak = xp.sqrt(2 * xp.maximum(path, 0.0) * accel * brake / (accel + brake))
+    time: Real = xp.where(path >= reach, cruise, peak / accel + peak / brake)
+    return time

@@ -79,6 +79,11 @@ class Witness:
             seen = list(self.seen)
         return [(key, payload) for t, key, payload in seen if start <= t <= end]
 
+    def latest(self, key: str, count: int) -> list[bytes]:
+        """The last ``count`` payloads seen on ``key``, newest first."""
+        with self._lock:
+            return [payload for _, k, payload in reversed(self.seen) if k == key][:count]
+
 
 class FaultLab:
     """``with FaultLab(folder) as lab: ...``: the stack up and driving-ready; everything stopped on exit."""
@@ -304,10 +309,7 @@ class FaultLab:
 
     def latest_health(self, service: str) -> Health | None:
         """The last valid health message of ``service`` on the truck that the lab's session saw."""
-        key = f"fleet/{VEHICLE}/health/{service}"
-        with self.witness._lock:
-            payloads = [payload for _, k, payload in reversed(self.witness.seen) if k == key][:5]
-        for payload in payloads:
+        for payload in self.witness.latest(f"fleet/{VEHICLE}/health/{service}", 5):
             with contextlib.suppress(MessageRejected):
                 return decode(Health, payload)
         return None

@@ -18,8 +18,10 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from services.common.limits import rest_to_rest_time
 from services.common.numeric import Flag, Ops, Real, wrap_angle
 from services.controller.params import Gains, RobustOptions
+from services.controller.robust.manoeuvres import pursuit_steering
 
 SAMPLES = 9
 """Points along a curve at which its curvature and length are taken."""
@@ -27,8 +29,9 @@ SAMPLES = 9
 Point = tuple[Real, Real]
 
 
-def _basis(u: float) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-    """The cubic Hermite's basis at ``u`` (for p0, t0, p1, t1): position, first and second derivative."""
+def _basis(u: Real) -> tuple[tuple[Real, ...], tuple[Real, ...], tuple[Real, ...]]:
+    """The cubic Hermite's basis at ``u`` (for p0, t0, p1, t1; a float or an array): position, first and second
+    derivative."""
     return (
         (2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2),
         (6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u),
@@ -46,15 +49,6 @@ class Curve(NamedTuple):
     """The drive wheel's path along the curve, √(ds² + (l dφ)²) summed, m."""
     lookahead: Point
     """The point the truck steers to."""
-
-
-def _position(u: Real, p0: Point, t0: Point, p1: Point, t1: Point) -> Point:
-    """The cubic Hermite's point at ``u`` ∈ [0, 1] (a float or an array of them)."""
-    h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-    return (
-        h00 * p0[0] + h10 * t0[0] + h01 * p1[0] + h11 * t1[0],
-        h00 * p0[1] + h10 * t0[1] + h01 * p1[1] + h11 * t1[1],
-    )
 
 
 def curve(
@@ -86,7 +80,8 @@ def curve(
         previous = (px, py, dx, dy)
     gentle = (kappa_max <= options.curve_curvature_max) & (turning <= options.curve_turn_max)
     u_ahead = xp.clip(options.curve_lookahead / xp.maximum(chord, 1e-9), 0.0, 1.0)
-    ahead = _position(u_ahead, position, t0, target, t1)
+    h = _basis(u_ahead)[0]
+    ahead = (h[0] * x0 + h[1] * a0 + h[2] * x1 + h[3] * a1, h[0] * y0 + h[1] * b0 + h[2] * y1 + h[3] * b1)
     return Curve(gentle, wheel, ahead)
 
 
@@ -113,8 +108,7 @@ def curve_leg(
     active = planned.gentle & (rho_s > options.staging_align_radius)
     ax, ay = planned.lookahead
     error = wrap_angle(xp.atan2(ay - y, ax - x) - frame_heading)
-    distance = xp.maximum(xp.hypot(ax - x, ay - y), options.pursuit_min_distance)
-    delta = xp.clip(-xp.atan(2.0 * gains.l * xp.sin(error) / distance), -gains.delta_max, gains.delta_max)
+    delta = pursuit_steering(xp, error, xp.hypot(ax - x, ay - y), gains, options)
     left = planned.wheel_path + xp.where(stop_there, 0.0, beyond)
     v = xp.minimum(xp.sqrt(2.0 * options.braking * left), gains.v_max)
     return CurveLeg(active, xp.maximum(v, options.creep_speed), delta)
@@ -128,15 +122,9 @@ class CurveChoice(NamedTuple):
     """The frame the curve is driven in."""
 
 
-def _rest_to_rest(xp: Ops, path: Real, options: RobustOptions, v_max: float) -> Real:
-    """The bang–bang time over ``path`` with the options' braking and acceleration (``curve_acceleration``)."""
-    a, b = options.curve_acceleration, options.braking
-    ramp = v_max * v_max * (1.0 / (2.0 * a) + 1.0 / (2.0 * b))
-    peak = xp.sqrt(xp.maximum(path, 0.0) / (1.0 / (2.0 * a) + 1.0 / (2.0 * b)))
-    short = peak / a + peak / b
-    long = path / v_max + v_max / (2.0 * a) + v_max / (2.0 * b)
-    time: Real = xp.where(path < ramp, short, long)
-    return time
+def _priced(path: Real, gains: Gains, options: RobustOptions) -> Real:
+    """The rest-to-rest time over ``path`` with ``curve_acceleration`` and the profile's ``braking``."""
+    return rest_to_rest_time(path, options.curve_acceleration, options.braking, gains.v_max)
 
 
 def choose_curve(
@@ -160,9 +148,8 @@ def choose_curve(
             stop = (side_c < 0.0) != reverse_c
             time = xp.where(
                 stop,
-                _rest_to_rest(xp, planned.wheel_path, options, gains.v_max)
-                + _rest_to_rest(xp, distance, options, gains.v_max),
-                _rest_to_rest(xp, planned.wheel_path + distance, options, gains.v_max),
+                _priced(planned.wheel_path, gains, options) + _priced(distance, gains, options),
+                _priced(planned.wheel_path + distance, gains, options),
             )
             better = planned.gentle & (time < best_time)
             best_time = xp.where(better, time, best_time)

@@ -146,6 +146,17 @@ def carrot(
     return navigation(x, y, frame_theta, tx + ahead * xp.cos(tt), ty + ahead * xp.sin(tt), tt)
 
 
+def pursuit_steering(xp: Ops, error: Real, distance: Real, gains: Gains, options: RobustOptions) -> Real:
+    """Pure pursuit to a point ``distance`` away, ``error`` off the heading: curvature κ = 2 sin e / distance (the
+    distance at least ``pursuit_min_distance``); with θ̇ = −v sin δ / l and body speed v cos δ, tan δ = −l κ."""
+    steer: Real = xp.clip(
+        -xp.atan(2.0 * gains.l * xp.sin(error) / xp.maximum(distance, options.pursuit_min_distance)),
+        -gains.delta_max,
+        gains.delta_max,
+    )
+    return steer
+
+
 class StagingLeg(NamedTuple):
     reverse: Flag
     v: Real
@@ -176,11 +187,7 @@ def staging_leg(
     translate_err = xp.where(reverse, rev_err, fwd_err)
     v = xp.minimum(xp.minimum(xp.sqrt(2.0 * options.braking * rho_s), gains.v_max), options.staging_speed_gain * rho_s)
     v = xp.where(aligning, 0.0, xp.maximum(v, options.creep_speed))
-    # Pure pursuit: curvature 2 sin e / ρ; with θ̇ = −v sin δ / l and body speed v cos δ, tan δ = −l κ.
-    curvature_distance = xp.maximum(rho_s, options.pursuit_min_distance)
-    delta = xp.clip(
-        -xp.atan(2.0 * gains.l * xp.sin(translate_err) / curvature_distance), -gains.delta_max, gains.delta_max
-    )
+    delta = pursuit_steering(xp, translate_err, rho_s, gains, options)
     turn_error = xp.where(aligning, align_err, translate_err)
     return StagingLeg(reverse, v, delta, turn_error, aligning, align_err)
 
