@@ -27,6 +27,8 @@ from schemas.keys import (
     ALIVE,
     CMD,
     DEFAULT_ROOT,
+    DISPATCH_GOAL,
+    DISPATCH_REQUEST,
     ESTOP,
     FEEDBACK,
     GOAL,
@@ -38,10 +40,11 @@ from schemas.keys import (
     POSE,
     STATE,
     TRUTH,
+    VDA5050,
     check_vehicle,
 )
 
-FLEET_SERVICES = ("sim", "dispatcher", "recorder", "viewer")
+FLEET_SERVICES = ("sim", "dispatcher", "recorder", "viewer", "vda5050")
 """Identities that are not per truck and carry no name."""
 TRUCK_ROLES = ("localisation", "controller", "plc")
 ONBOARD_ROLES = ("router", "blackbox")
@@ -164,6 +167,14 @@ def grants(identity: str, fleet: Fleet) -> Grants:
             subscribe=tuple(spec.pattern("*", r) for spec in (POSE, GOAL_STATUS, STATE, FEEDBACK)),  # as declared
             serve=(f"{r}/{FLEET_WIDE}/dispatcher/**",),
             query=tuple(k for v in fleet.vehicles for k in (GOAL.key(v, root=r), GOAL_CANCEL.key(v, root=r))),
+            token=tuple(token),
+            watch=(everyone,),
+        )
+    if role == "vda5050":  # drives through the dispatcher, reads what it reports, mirrors its MQTT traffic
+        return Grants(
+            put=(*(VDA5050.pattern(v, r) for v in fleet.vehicles), *health),
+            subscribe=tuple(spec.pattern("*", r) for spec in (POSE, GOAL_STATUS, FEEDBACK)),  # as declared
+            query=(DISPATCH_GOAL.key(FLEET_WIDE, root=r), DISPATCH_REQUEST.key(FLEET_WIDE, root=r)),
             token=tuple(token),
             watch=(everyone,),
         )

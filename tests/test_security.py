@@ -61,7 +61,7 @@ def test_init_writes_every_identity_with_private_keys(security: Path) -> None:
     from tools.security.pki import common_name
 
     identities = Fleet(VEHICLES, ("alice",)).identities()
-    assert len(identities) == 3 * len(VEHICLES) + 5
+    assert len(identities) == 3 * len(VEHICLES) + 6  # sim, dispatcher, recorder, viewer, vda5050, operator
     for identity in [*identities, "router"]:
         assert common_name(tls.cert_path(security, identity)) == identity
         mode = stat.S_IMODE(os.stat(tls.key_path(security, identity)).st_mode)
@@ -197,6 +197,10 @@ FORGERIES = (
     ("localisation/forklift-2", "fleet/forklift-2/truth"),
     ("operator/alice", "fleet/_/heartbeat"),
     ("controller/forklift-2", "fleet/_/heartbeat"),
+    ("vda5050", "fleet/forklift-1/cmd"),
+    ("vda5050", "fleet/forklift-1/estop"),
+    ("vda5050", "fleet/forklift-1/goal/status"),
+    ("dispatcher", "fleet/forklift-1/vda5050/state"),
 )
 """(who, the key it must not put on)."""
 LEGITIMATE = (
@@ -206,6 +210,7 @@ LEGITIMATE = (
     ("dispatcher", "fleet/forklift-1/estop"),
     ("sim", "fleet/forklift-2/truth"),
     ("dispatcher", "fleet/_/heartbeat"),
+    ("vda5050", "fleet/forklift-2/vda5050/state"),
 )
 
 
@@ -316,8 +321,9 @@ def test_up_secure_drives_a_goal(tmp_path: Path, spawn: Callable[..., Process]) 
     config = tmp_path / "site.json"
     config.write_text(json.dumps({"vehicles": ["forklift-1"], "router": router, "base_port": free_port_block(4)}))
     folder = tmp_path / "security"
+    mqtt = free_port()
     up = spawn("up", "--site", str(config), "--secure", str(folder), "--record", str(tmp_path / "rec"),
-               "--logs", str(tmp_path / "logs"))  # fmt: skip
+               "--logs", str(tmp_path / "logs"), "--vda5050", f"127.0.0.1:{mqtt}")  # fmt: skip
     up.wait_output("fleet up in", timeout=90)
     assert "certificates and the router's ACL made" in up.output()
     secure = ["--tls", str(folder), "--connect", router]
@@ -326,6 +332,7 @@ def test_up_secure_drives_a_goal(tmp_path: Path, spawn: Callable[..., Process]) 
         cwd=REPO, capture_output=True, text=True, timeout=120, check=False,
     )  # fmt: skip
     assert goal.returncode == 0 and "succeeded" in goal.stdout, goal.stdout + goal.stderr
+    _vda5050_order_through_the_acl(mqtt)
     estop = subprocess.run(
         [sys.executable, "-m", "tools.cli", "estop", "forklift-1", *secure],
         cwd=REPO, capture_output=True, text=True, timeout=60, check=False,
@@ -342,8 +349,24 @@ def test_up_secure_drives_a_goal(tmp_path: Path, spawn: Callable[..., Process]) 
         with path.open("rb") as stream:
             for _, channel, _ in make_reader(stream).iter_messages():
                 topics[channel.topic] = topics.get(channel.topic, 0) + 1
-    for key in ("pose", "cmd", "state", "feedback", "goal/status", "estop", "truth"):
+    for key in ("pose", "cmd", "state", "feedback", "goal/status", "estop", "truth", "vda5050/order", "vda5050/state"):
         assert topics.get(f"fleet/forklift-1/{key}", 0) > 0, f"{key} not recorded through the ACL: {topics}"
+
+
+def _vda5050_order_through_the_acl(port: int) -> None:
+    """The gateway, as its own identity, drives an order through the dispatcher and mirrors its traffic."""
+    from tests.vda5050_harness import Listener, header, node, order
+
+    listener = Listener(port, "uagv/v2/forkfleet/forklift-1/")
+    try:
+        wait_for(lambda: "agvPosition" in (listener.latest("state") or {}), 30, "the gateway's state")
+        p = listener.latest("state")["agvPosition"]  # type: ignore[index]
+        nodes = [node("v0", 0, p["x"], p["y"]), node("v1", 2, p["x"] + 1.0, p["y"], 0.0)]
+        listener.send("order", {**header(), **order("secure", nodes)})
+        done = lambda: (listener.latest("state") or {}).get("lastNodeId") == "v1"  # noqa: E731
+        wait_for(done, 60, "the order driven through the ACL")
+    finally:
+        listener.close()
 
 
 @pytest.mark.timeout(240)

@@ -49,6 +49,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("tools.report", "per-goal report of a recording (Markdown, JSON, plots)"),
     "what-if": ("tools.whatif", "re-simulate a recording's goals with a changed controller"),
     "dispatcher": ("services.dispatcher.main", "the fleet dispatcher"),
+    "vda5050": ("services.vda5050.main", "the VDA 5050 gateway: MQTT master controls drive the trucks"),
+    "broker": ("tools.broker", "an MQTT broker (amqtt) for VDA 5050, where the site has none"),
     "controller": ("services.controller.main", "the controller service (pose → drive command)"),
     "localisation": ("services.localisation.main", "the localisation service (NAV200 → pose)"),
 }

@@ -51,6 +51,9 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
+DEFAULT_MQTT = "127.0.0.1:1883"
+
+
 @dataclass
 class ProcessSpec:
     name: str
@@ -73,6 +76,10 @@ class FleetPlan:
     security: Path | None = None
     """A security folder: every process connects with mutual TLS as its own identity, the router enforces the
     fleet's ACL."""
+    vda5050: str | None = None
+    """Run the VDA 5050 gateway against this broker URL."""
+    broker_listen: str | None = None
+    """Run an MQTT broker (``forkfleet broker``) on this HOST:PORT, for the gateway."""
 
     def processes(self) -> list[ProcessSpec]:
         connect = ["--connect", self.router, "--root", self.root]
@@ -116,6 +123,13 @@ class FleetPlan:
                 ),
             ]
         specs.append(ProcessSpec("dispatcher", ["dispatcher", *connect], [ALIVE.key("_", "dispatcher", self.root)]))
+        if self.broker_listen is not None:
+            specs.append(ProcessSpec("broker", ["broker", "--listen", self.broker_listen]))
+        if self.vda5050 is not None:
+            gateway = ["vda5050", "--broker", self.vda5050, *connect]
+            for vehicle, source in self.profiles.items():
+                gateway += ["--profile", f"{vehicle}={source}"]
+            specs.append(ProcessSpec("vda5050", gateway, [ALIVE.key("_", "vda5050", self.root)]))
         if self.record is not None:
             specs.append(
                 ProcessSpec(
@@ -332,6 +346,11 @@ def load_plan(args: argparse.Namespace) -> FleetPlan:
         root=data.get("root", "fleet"),
         profiles=_profiles(data, names, args.site.parent if args.site else Path.cwd()),
     )
+    if args.vda5050 is not None:
+        plan.vda5050 = args.broker or f"mqtt://{args.vda5050}"
+        plan.broker_listen = None if args.broker else args.vda5050
+    elif args.broker:
+        raise ValueError("--broker names the VDA 5050 gateway's broker: give --vda5050 with it")
     if args.secure is not None:
         plan.security = args.secure
         if plan.router == DEFAULT_ROUTER:
@@ -392,6 +411,14 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         metavar="DIR",
         help="mutual TLS and the fleet's ACL; certificates made on first use in DIR (default ./security)",
     )
+    parser.add_argument(
+        "--vda5050",
+        nargs="?",
+        const=DEFAULT_MQTT,
+        metavar="HOST:PORT",
+        help=f"the VDA 5050 gateway, with an MQTT broker on HOST:PORT (default {DEFAULT_MQTT}) unless --broker",
+    )
+    parser.add_argument("--broker", metavar="URL", help="the site's MQTT broker for --vda5050 (mqtt://HOST:PORT)")
     parser.add_argument("--logs", type=Path, help="folder for the process logs (default forkfleet-logs/<time>)")
     parser.add_argument("--up-timeout", type=float, default=60.0, help="seconds to wait for every token")
     return parser

@@ -136,6 +136,11 @@ class ServiceRuntime:
         publisher.put(message.to_json())
         self.health.sent()
 
+    def put(self, key: str, message: Message) -> None:
+        """Publish on a concrete key (a ``{service}`` template's, say), with a publisher declared once per key."""
+        self._publisher(key).put(message.to_json())
+        self.health.sent()
+
     def subscribe(self, spec: KeySpec, callback: Callable[[Message, str], None], vehicle: str | None = None) -> None:
         """Subscribe to ``spec`` for one vehicle (``*`` for all); ``callback(message, key)`` gets valid messages."""
         model = spec.model
