@@ -42,6 +42,14 @@ services:
     environment:
       FORKFLEET_ZENOH_CONNECT: tcp/zenohd:7447
       FORKFLEET_TLS: ""
+  mqtt:
+    environment:
+      FORKFLEET_ZENOH_CONNECT: tcp/zenohd:7447
+      FORKFLEET_TLS: ""
+  vda5050:
+    environment:
+      FORKFLEET_ZENOH_CONNECT: tcp/zenohd:7447
+      FORKFLEET_TLS: ""
   localisation-hw:
     environment:
       FORKFLEET_ZENOH_CONNECT: tcp/zenohd:7447

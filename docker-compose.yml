@@ -155,6 +155,34 @@ services:
       - security:/security:ro
       - recordings:/recordings
 
+  # VDA 5050: an MQTT broker (amqtt, on the host's loopback only, anonymous: point --broker at the site's own,
+  # with TLS and a password, for anything but a lab) and the gateway that lets master controls drive the trucks.
+  mqtt:
+    <<: *forkfleet
+    command: ["broker", "--listen", "0.0.0.0:1883"]
+    ports:
+      - "127.0.0.1:1883:1883"
+    healthcheck:
+      # Listening on 1883 (0x075B, state 0A), read from /proc.
+      test: ["CMD-SHELL", "grep -Eq ':075B [0-9A-F:]+ 0A ' /proc/net/tcp /proc/net/tcp6"]
+      interval: 2s
+      timeout: 2s
+      retries: 30
+
+  vda5050:
+    <<: *forkfleet
+    depends_on:
+      zenohd:
+        condition: service_healthy
+      mqtt:
+        condition: service_healthy
+    command: ["vda5050", "--broker", "mqtt://mqtt:1883"]
+    healthcheck:
+      test: ["CMD", "forkfleet", "check", "fleet/_/alive/vda5050"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+
   # --- hardware profile: one real truck, serial devices passed through from the host -------------------
   localisation-hw:
     <<: *forkfleet

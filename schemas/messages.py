@@ -130,6 +130,8 @@ class Goal(Message):
     controller: ControllerKind | None = Field(default=None, strict=False)
     """The controller for this goal; ``None``: the truck's configured one."""
     timeout: float | None = Field(default=None, gt=0.0, le=86_400.0, description="s")
+    max_speed: float | None = Field(default=None, gt=0.0, le=10.0, description="m/s")
+    """A speed limit for this goal, below the truck's own (``None``: the truck's)."""
     max_age: MaxAge = DEFAULT_MAX_AGE
     """The sender waits this long for the reply: a receiver that gets the goal later refuses it."""
 

@@ -69,7 +69,7 @@ def test_the_compose_file_is_complete_and_secure_by_default() -> None:
     assert services["zenohd"]["healthcheck"]["test"][0] == "CMD-SHELL"
     default = default_services(data)
     commands = {svc["command"][0] for svc in default.values()}
-    assert commands == {"sim", "localisation", "controller", "plc", "dispatcher", "record"}
+    assert commands == {"sim", "localisation", "controller", "plc", "dispatcher", "record", "broker", "vda5050"}
     hardware = {n for n, s in services.items() if "hardware" in s.get("profiles", [])}
     assert {services[n]["command"][0] for n in hardware} == {"localisation", "controller", "plc"}
     for name in hardware:
@@ -85,6 +85,9 @@ def test_the_compose_file_is_complete_and_secure_by_default() -> None:
         assert svc["environment"]["FORKFLEET_ZENOH_CONNECT"] == "tls/zenohd:7447", name
         assert svc["environment"]["FORKFLEET_TLS"] == "/security", name
         assert "security:/security:ro" in svc["volumes"], name
+        if svc["command"][0] == "broker":  # no bus: its health is its port
+            assert svc["healthcheck"]["test"][0] == "CMD-SHELL" and svc["ports"] == ["127.0.0.1:1883:1883"], name
+            continue
         assert svc["healthcheck"]["test"][:3] == ["CMD", "forkfleet", "check"], name
     assert "tcp/" not in COMPOSE.read_text().replace("tcp/zenohd", "").split("services:", 1)[1]
     assert {"recordings", "security"} <= set(data["volumes"])
@@ -123,11 +126,13 @@ def test_the_compose_services_drive_a_goal_as_local_processes(
     router = f"tls/127.0.0.1:{free_port()}"
     spawn("router", "--config", str(folder / "router.json5"), "--listen", router).wait_output("listening on")
     base = free_port_block(8)
+    mqtt = free_port()
     sim_command = data["services"]["sim"]["command"]
     compose_base = int(sim_command[sim_command.index("--base-port") + 1])
 
     def local(part: str) -> str:
         part = re.sub(r"sim:(\d+)", lambda m: f"127.0.0.1:{int(m.group(1)) - compose_base + base}", part)
+        part = part.replace("mqtt:1883", f"127.0.0.1:{mqtt}").replace("0.0.0.0:1883", f"127.0.0.1:{mqtt}")
         return part.replace("/recordings", str(tmp_path / "recordings"))
 
     procs = []
@@ -144,7 +149,7 @@ def test_the_compose_services_drive_a_goal_as_local_processes(
     expected = {
         f"fleet/{v}/alive/{svc}" for v in ("forklift-1", "forklift-2") for svc in ("localisation", "controller", "plc")
     }
-    expected |= {"fleet/_/alive/sim", "fleet/_/alive/dispatcher", "fleet/_/alive/recorder"}
+    expected |= {"fleet/_/alive/sim", "fleet/_/alive/dispatcher", "fleet/_/alive/recorder", "fleet/_/alive/vda5050"}
     session = zenoh.open(ZenohSettings(connect=(router,), tls=folder, identity="viewer").build())
     secure = ["--tls", str(folder), "--connect", router]
 
@@ -174,6 +179,15 @@ def test_the_compose_services_drive_a_goal_as_local_processes(
     result = json.loads(out.strip().splitlines()[-1])
     assert code == 0 and result["state"] == "succeeded", out
     assert result["error_position"] <= 0.05
+    from tests.vda5050_harness import Listener
+
+    listener = Listener(mqtt, "uagv/v2/forkfleet/forklift-1/")
+    try:  # the gateway, as its own identity on the secured bus, tells MQTT where the truck is
+        wait_for(lambda: "agvPosition" in (listener.latest("state") or {}), 20, "forklift-1's VDA 5050 state")
+        position = listener.latest("state")["agvPosition"]  # type: ignore[index]
+        assert abs(position["x"] + 5.2) < 0.05 and abs(position["y"] - 0.4) < 0.05, position
+    finally:
+        listener.close()
     for proc in procs:
         assert proc.proc.poll() is None, f"{proc.args[0]} died: {proc.output()[-2000:]}"
     assert list((tmp_path / "recordings").glob("*.mcap")), "the recorder wrote to the mapped volume"

@@ -17,8 +17,15 @@ from sim.plant import kinematics_step
 NS = 1_000_000_000
 
 
-def drive(tracker: GoalTracker, start: tuple[float, float, float], seconds: float, seed: int = 0) -> list[str]:
-    """Close the loop at 10 Hz through the motor model with NAV200-level noise; the reasons published."""
+def drive(
+    tracker: GoalTracker,
+    start: tuple[float, float, float],
+    seconds: float,
+    seed: int = 0,
+    speeds: list[float] | None = None,
+) -> list[str]:
+    """Close the loop at 10 Hz through the motor model with NAV200-level noise; the reasons published (and the
+    commanded speeds in ``speeds``)."""
     rng = np.random.default_rng(seed)
     x, y, theta = start
     motors, limits = MotorState(), MotorLimits()
@@ -35,6 +42,8 @@ def drive(tracker: GoalTracker, start: tuple[float, float, float], seconds: floa
             source="sim",
         )
         out, statuses = tracker.on_pose(pose, now, (float(motors.v), float(motors.delta)))
+        if speeds is not None:
+            speeds.append(out.v)
         if out.reason and (not reasons or reasons[-1] != out.reason):
             reasons.append(out.reason)
         for status in statuses:
@@ -117,3 +126,15 @@ def test_progress_and_a_new_manoeuvre_restart_the_stall_clock_and_zero_disables_
         assert "progress distance" in str(error)
     else:
         raise AssertionError("a negative distance was accepted")
+
+
+def test_a_goal_with_its_own_speed_limit_is_driven_below_it() -> None:
+    for limit in (None, 0.3):
+        tracker = GoalTracker(ControllerConfig(vehicle="f1", controller="robust"))
+        goal = Goal(stamp=NS, goal_id="g1", vehicle="f1", x=4.0, y=0.0, theta=0.0, max_speed=limit)
+        assert tracker.submit(goal, NS)[0].accepted
+        speeds: list[float] = []
+        reasons = drive(tracker, (0.0, 0.0, 0.0), 40.0, speeds=speeds)
+        assert "status succeeded" in reasons, reasons
+        fastest = max(map(abs, speeds))
+        assert (fastest <= 0.3 and fastest > 0.29) if limit else fastest > 0.6, (limit, fastest)

@@ -139,6 +139,19 @@ def test_every_message_the_gateway_publishes_validates_against_the_standard(stac
     assert all(t.endswith("Z") for t in times)
 
 
+def test_an_edges_max_speed_limits_the_truck(stack: Stack, master: NodeMaster) -> None:
+    x, y, theta = stack.pose()
+    end = node("slow1", 2, x + 3.0 * math.cos(theta), y + 3.0 * math.sin(theta), theta)
+    slow = order("slow", [node("slow0", 0, x, y), end])
+    slow["edges"][0]["maxSpeed"] = 0.3
+    since = time.monotonic()
+    master.command(cmd="order", order=slow)
+    done = master.wait(processed("slow"), 90, "the slow order")
+    assert done["error"] is None, done
+    speeds = [abs(v["velocity"]["vx"]) for v in stack.listener.of("visualization", since) if "velocity" in v]
+    assert 0.2 < max(speeds) <= 0.33, max(speeds)  # measured: the drive's PI loop may overshoot a little
+
+
 def test_an_order_update_releases_the_horizon(stack: Stack, master: NodeMaster) -> None:
     x, y, theta = stack.pose()
     a = node("u0", 0, x, y)
@@ -337,3 +350,24 @@ def test_the_gateways_traffic_is_recorded(stack: Stack) -> None:
         key = f"fleet/{VEHICLE}/vda5050/{topic}"
         assert channels.get(key) == "forkfleet.Vda5050Frame", (key, channels)
         assert frames[key] >= 1
+    # the replay turns it into the truck's event log
+    from tests.rrd_view import entities
+    from tools import cli
+    from tools.replay.fast import read_grouped
+    from tools.replay.read import ReadReport
+    from tools.replay.view.collect import collect
+    from tools.replay.view.events import truck_events
+
+    mcaps = sorted((stack.folder / "rec").glob("*.mcap"))
+    fleet = collect(read_grouped(mcaps, ReadReport()))
+    texts = [text for _, text, _ in truck_events(fleet.trucks[VEHICLE])]
+    assert f"{VEHICLE}: VDA 5050 order three/0: start → mid → end" in texts
+    assert any(t.startswith(f"{VEHICLE}: VDA 5050 instant actions: cancelOrder") for t in texts)
+    assert any(t.startswith(f"{VEHICLE}: VDA 5050 error noRouteError") for t in texts)
+    assert any("last node end" in t for t in texts)
+    rrd = stack.folder / "vda5050.rrd"
+    assert cli.main(["replay", *map(str, mcaps), "--save", str(rrd)]) == 0
+    verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(rrd)],
+                            capture_output=True, text=True, check=False)  # fmt: skip
+    assert verify.returncode == 0, verify.stderr
+    assert "TextLog" in entities(rrd)[f"/fleet/{VEHICLE}/events"]

@@ -99,6 +99,18 @@ def test_a_bad_order_is_refused_with_the_standards_error_and_its_references(chan
     assert book.order_id == "" and not book.active  # nothing taken
 
 
+def test_an_edges_max_speed_is_the_goals_speed_limit() -> None:
+    data = order("o1", [node("a", 0, 0, 0), node("b", 2, 3, 0, 0.0)])
+    data["edges"][0]["maxSpeed"] = 0.4
+    book = OrderBook()
+    assert book.receive(parse(data), SITE, AT_ORIGIN, "NONE")[0] == "accepted"
+    target = book.next_target(AT_ORIGIN)
+    assert target is not None and target.max_speed == 0.4
+    data["edges"][0]["maxSpeed"] = 0.01
+    outcome, errors = OrderBook().receive(parse(data), SITE, AT_ORIGIN, "NONE")
+    assert outcome == "rejected" and errors[0].errorType == "orderError" and refs(errors[0])["edgeId"] == "a-b"
+
+
 def test_the_action_refusal_names_the_action() -> None:
     data = order("o1", [node("a", 0, 0, 0), node("b", 2, 3, 0, 0.0)])
     data["edges"][0]["actions"].append({"actionId": "lift", "actionType": "liftFork", "blockingType": "SOFT"})
@@ -167,6 +179,8 @@ def test_paused_failed_and_cancelled_orders_drive_nothing() -> None:
     assert book.next_target(AT_ORIGIN) is None
     book.failed, book.cancelling = None, True
     assert book.next_target(AT_ORIGIN) is None and book.active  # the nodes stay until the truck has stopped
+    outcome, errors = book.receive(three("o2"), SITE, AT_ORIGIN, "NONE")
+    assert outcome == "rejected" and "being cancelled" in str(errors[0].errorDescription)
     book.cancel()
     assert not book.active and book.order_id == "o1" and book.node_states() == [] and book.failed is None
 

@@ -164,8 +164,11 @@ class GoalTracker:
             change = {"local": "entered Ω_l", "settled": "inside the settle tolerance: zero speed"}
             reason = f"{self.last_mode} → {mode}: " + change.get(mode, "left Ω_l")
         self.last_mode = mode
+        v = float(cmd.v)
+        if goal.max_speed is not None:  # this goal's own limit (a VDA 5050 edge's maxSpeed, say), below the truck's
+            v = max(-goal.max_speed, min(goal.max_speed, v))
         out = Output(
-            v=float(cmd.v),
+            v=v,
             delta=float(cmd.delta),
             mode=mode,
             rho=float(nav.rho),

@@ -22,8 +22,9 @@ from schemas.keys import check_vehicle
 from services.common.profile import load_profile
 from services.common.runtime import run_service, setup_logging
 from services.common.zenoh_config import add_zenoh_arguments, settings_from_args
-from services.vda5050.gateway import Gateway, GatewaySettings
+from services.vda5050.gateway import Gateway
 from services.vda5050.mqtt_link import BrokerSettings
+from services.vda5050.truck import GatewaySettings
 
 DEFAULT_BROKER = "mqtt://127.0.0.1:1883"
 ENV_PASSWORD = "FORKFLEET_MQTT_PASSWORD"

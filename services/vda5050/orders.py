@@ -37,6 +37,8 @@ MIN_TOLERANCE_HEADING = 0.003
 INSIDE_SHARE = 0.5
 """A goal's tolerance is this share of the node's allowed deviation: the truck stops well inside it."""
 MAX_ACTION_STATES = 100
+MIN_SPEED = 0.05
+"""m/s: an edge's ``maxSpeed`` below this is refused (the truck would not get anywhere)."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,8 @@ class Target:
     theta: float
     tolerance_position: float
     tolerance_heading: float
+    max_speed: float | None = None
+    """The edge's ``maxSpeed`` (m/s), the goal's speed limit; ``None``: the truck's own."""
 
 
 @dataclass(frozen=True)
@@ -106,7 +110,7 @@ class OrderBook:
         if end is None or end.nodePosition is None:
             return None
         start = self.last_position or (None if pose is None else (pose[0], pose[1]))
-        return target_for(end, start)
+        return target_for(end, start, edge.maxSpeed)
 
     def node_states(self) -> list[NodeState]:
         return [
@@ -152,6 +156,10 @@ class OrderBook:
             return "rejected", problems
         if estop != "NONE":
             return "rejected", [error("orderError", f"the e-stop is engaged ({estop})", **refs)]
+        if self.cancelling:
+            return "rejected", [
+                error("orderError", "the current order is being cancelled: send it again after", **refs)
+            ]
         same = order.orderId == self.order_id
         if same and order.orderUpdateId < self.order_update_id:
             text = f"orderUpdateId {order.orderUpdateId} is older than the current {self.order_update_id}"
@@ -264,6 +272,10 @@ def check_order(order: Order, site: Site) -> list[VdaError]:
         elif where.allowedDeviationXY and where.allowedDeviationXY < MIN_TOLERANCE_POSITION:
             text = f"node {node.nodeId!r} allows {where.allowedDeviationXY:g} m; the truck confirms ≥ 0.01 m"
             problems.append(error("orderError", text, nodeId=node.nodeId, **refs))
+    for edge in edges:
+        if edge.maxSpeed is not None and edge.maxSpeed < MIN_SPEED:
+            text = f"edge {edge.edgeId!r} allows {edge.maxSpeed:g} m/s; this truck cannot drive below {MIN_SPEED:g} m/s"
+            problems.append(error("orderError", text, edgeId=edge.edgeId, **refs))
     actions = [a for n in nodes for a in n.actions] + [a for e in edges for a in e.actions]
     for action in actions:
         text = f"action {action.actionType!r} cannot be done by this truck (it drives; it has no node actions)"
@@ -289,7 +301,7 @@ def _point(node: Node) -> tuple[float, float] | None:
     return None if node.nodePosition is None else (node.nodePosition.x, node.nodePosition.y)
 
 
-def target_for(node: Node, start: tuple[float, float] | None) -> Target:
+def target_for(node: Node, start: tuple[float, float] | None, max_speed: float | None = None) -> Target:
     """The goal for a node: its pose (a heading along the way there when it has none) and a tolerance well inside
     its allowed deviation."""
     where = node.nodePosition
@@ -306,7 +318,7 @@ def target_for(node: Node, start: tuple[float, float] | None) -> Target:
         heading = max(MIN_TOLERANCE_HEADING, min(heading, INSIDE_SHARE * where.allowedDeviationTheta))
     wrapped = math.remainder(theta, math.tau)
     return Target(node.nodeId, node.sequenceId, where.x, where.y, wrapped if wrapped > -math.pi else math.pi,
-                  position, heading)  # fmt: skip
+                  position, heading, max_speed)  # fmt: skip
 
 
 def instant_action_state(action_id: str, action_type: str, status: ActionStatus, result: str = "") -> ActionState:

@@ -201,6 +201,7 @@ def build_factsheet(profile: VehicleProfile, header: dict[str, object]) -> Facts
                         "order.nodes.nodePosition.theta",
                         "order.nodes.nodePosition.allowedDeviationXY",
                         "order.nodes.nodePosition.allowedDeviationTheta",
+                        "order.edges.maxSpeed",
                     )
                 ],
                 "agvActions": [

@@ -23,7 +23,7 @@ from typing import Any
 
 from schemas import ControllerKind, ControllerState, DispatchReply, Goal, GoalStatus, MessageRejected, decode, now_ns
 from schemas.keys import DISPATCH_GOAL, GOAL_STATUS, STATE
-from tools.args import parse_pose, parse_tolerance
+from tools.args import parse_pose, parse_tolerance, positive_float
 from tools.ops.client import Bus, OperatorError, add_arguments, fail
 
 
@@ -57,6 +57,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument("--id", dest="goal_id", help="goal id (default: generated)")
     parser.add_argument("--goal-timeout", type=float, help="abort the goal after S seconds")
+    parser.add_argument("--max-speed", type=positive_float, metavar="M/S", help="a speed limit for this goal")
     parser.add_argument("--wait", action="store_true", help="follow the goal to its end, with a progress line")
     parser.add_argument("--wait-timeout", type=float, default=600.0, help="give up waiting after S seconds")
     parser.add_argument("--json", action="store_true", help="print JSON")
@@ -105,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         queue=args.queue,
         controller=args.controller,
         timeout=args.goal_timeout,
+        max_speed=args.max_speed,
     )
     follower = Follower()
     follower.goal_id = goal.goal_id

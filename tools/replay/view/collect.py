@@ -35,7 +35,7 @@ PARSE_ERRORS = (ValueError, TypeError, KeyError, AttributeError, IndexError, Ove
 """What a payload of the right JSON shape but the wrong types raises below."""
 MODELS = {spec.name: spec.model for spec in KEY_TABLE}
 NUMBER_TYPES = frozenset({int, float})
-CHECKED = frozenset({"goal_status", "estop", "params", "health"})
+CHECKED = frozenset({"goal_status", "estop", "params", "health", "vda5050"})
 """Topics of few rows whose every field is used: each row validated against its model, always."""
 
 
@@ -61,6 +61,8 @@ class Truck:
     topics: dict[str, Rows] = field(default_factory=dict)
     health: dict[str, Rows] = field(default_factory=dict)
     """Rows of ``health/<service>``, by service."""
+    vda5050: dict[str, Rows] = field(default_factory=dict)
+    """The VDA 5050 gateway's MQTT traffic of this truck (``vda5050/<topic>``), by VDA 5050 topic."""
 
     def get(self, name: str) -> Rows | None:
         return self.topics.get(name)
@@ -190,6 +192,8 @@ def _collect(groups: Groups, root: str, start: float | None, end: float | None, 
             truck = fleet.trucks[found.vehicle] = Truck(found.vehicle, len(fleet.trucks))
         if name == "health" and found.service is not None:
             truck.health[found.service] = rows
+        elif name == "vda5050" and found.service is not None:
+            truck.vda5050[found.service] = rows
         else:
             truck.topics[name] = rows
     for index, vehicle in enumerate(fleet.vehicles()):

@@ -10,7 +10,8 @@ from itertools import compress, count, repeat
 from operator import ne
 from typing import Any
 
-from tools.replay.view.collect import Truck
+from tools.replay.read import decode_json
+from tools.replay.view.collect import Rows, Truck
 
 Event = tuple[int, str, str]
 """(receive time ns, text, level)."""
@@ -104,4 +105,50 @@ def truck_events(truck: Truck) -> list[Event]:
             raised = sorted(map(str, faults[i]))
             text = f"{v}: PLC " + (f"faults: {', '.join(raised)}" if raised else "faults cleared")
             out.append((int(feedback.log_time[i]), text, "WARN" if raised else "INFO"))
+    return out + vda5050_events(truck)
+
+
+def _payloads(rows: Rows) -> list[tuple[int, dict[str, Any]]]:
+    """The MQTT payloads of one VDA 5050 topic that are JSON objects, with their receive times."""
+    out = []
+    for t, text in zip(rows.log_time, rows.texts("payload"), strict=True):
+        data = decode_json(text.encode())
+        if data is not None:
+            out.append((int(t), data))
     return out
+
+
+def vda5050_events(truck: Truck) -> list[Event]:
+    """What a master control asked of the truck and what the gateway answered: orders and instant actions in,
+    connection changes, and the state's changes (order, last node, driving, paused, errors) out."""
+    v, out = truck.vehicle, []
+    for t, data in _payloads(truck.vda5050["order"]) if "order" in truck.vda5050 else []:
+        nodes = [str(n.get("nodeId")) for n in data.get("nodes", []) if isinstance(n, dict)]
+        text = f"{v}: VDA 5050 order {data.get('orderId')}/{data.get('orderUpdateId')}: {' → '.join(nodes[:8])}"
+        out.append((t, text, "INFO"))
+    for t, data in _payloads(truck.vda5050["instantActions"]) if "instantActions" in truck.vda5050 else []:
+        actions = data.get("actions", data.get("instantActions", []))
+        kinds = [str(a.get("actionType")) for a in actions if isinstance(a, dict)] if isinstance(actions, list) else []
+        out.append((t, f"{v}: VDA 5050 instant actions: {', '.join(kinds) or '(none)'}", "INFO"))
+    for t, data in _payloads(truck.vda5050["connection"]) if "connection" in truck.vda5050 else []:
+        state = str(data.get("connectionState"))
+        out.append((t, f"{v}: VDA 5050 connection {state}", "INFO" if state == "ONLINE" else "WARN"))
+    states = _payloads(truck.vda5050["state"]) if "state" in truck.vda5050 else []
+    keys = [_state_key(data) for _, data in states]
+    for i in changes(keys):
+        order, last, driving, paused, errors = keys[i]
+        text = f"{v}: VDA 5050 state: order {order or '-'}, last node {last or '-'}"
+        text += ", driving" if driving else ", standing" + (", paused" if paused else "")
+        out.append((states[i][0], text, "DEBUG"))
+        before = set(keys[i - 1][4]) if i else set()
+        for kind, description in errors:
+            if (kind, description) not in before:
+                out.append((states[i][0], f"{v}: VDA 5050 error {kind}: {description}", "WARN"))
+    return out
+
+
+def _state_key(data: dict[str, Any]) -> tuple[Any, ...]:
+    found = data.get("errors")
+    errors: list[Any] = found if isinstance(found, list) else []
+    pairs = tuple((str(e.get("errorType")), str(e.get("errorDescription", ""))) for e in errors if isinstance(e, dict))
+    return data.get("orderId"), data.get("lastNodeId"), bool(data.get("driving")), bool(data.get("paused")), pairs

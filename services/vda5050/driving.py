@@ -1,0 +1,153 @@
+"""The truck driven through the dispatcher: the order's next released edge becomes one goal, sent (and cancelled)
+on a sender thread so that waiting for the dispatcher holds up neither MQTT nor the bus; the controller's goal
+status moves the order on."""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import queue
+import threading
+from collections.abc import Callable
+from functools import partial
+
+from schemas import DispatchReply, DispatchRequest, Goal, GoalStatus, Message, MessageRejected, decode, now_ns
+from schemas.keys import DISPATCH_GOAL, DISPATCH_REQUEST
+from schemas.vda5050 import ActionStatus, error
+from services.common.runtime import ServiceRuntime
+from services.vda5050.orders import instant_action_state
+from services.vda5050.truck import DrivenGoal, GatewaySettings, Truck
+
+log = logging.getLogger(__name__)
+QUERY_TIMEOUT = 5.0
+SOURCE = "vda5050"
+
+
+class Driving:
+    """The goal half of the gateway."""
+
+    runtime: ServiceRuntime
+    settings: GatewaySettings
+    clock: Callable[[], float]
+    _lock: threading.RLock
+    _outbox: queue.Queue[Callable[[], object]]
+    _run_id: str
+    _goals: itertools.count[int]
+    # the gateway's (annotations only, so that nothing here shadows them)
+    publish_state: Callable[[Truck], None]
+    _known: Callable[..., Truck | None]
+
+    def _drive(self, truck: Truck) -> None:
+        """Send the next goal of the order, if one is due and none is on its way."""
+        if truck.sending or (truck.goal is not None and truck.goal.cancelling):
+            return
+        target = truck.book.next_target(truck.view.pose)
+        if target is None or (truck.goal is not None and truck.goal.target == target):
+            return
+        goal = DrivenGoal(f"vda.{self._run_id}.{next(self._goals)}", target)
+        truck.goal, truck.sending = goal, True
+        self.later(partial(self._send_goal, truck, goal))
+
+    def _send_goal(self, truck: Truck, driven: DrivenGoal) -> None:
+        t = driven.target
+        goal = Goal(
+            stamp=now_ns(),
+            goal_id=driven.goal_id,
+            vehicle=truck.vehicle,
+            x=t.x,
+            y=t.y,
+            theta=t.theta,
+            tolerance_position=t.tolerance_position,
+            tolerance_heading=t.tolerance_heading,
+            max_speed=t.max_speed,
+            max_age=QUERY_TIMEOUT,
+        )
+        answer = self._query(DISPATCH_GOAL.key("_", root=self.runtime.root), goal.to_json())
+        with self._lock:
+            truck.sending = False
+            if answer is not None and answer.accepted:
+                log.info("%s: driving to node %s as goal %s", truck.vehicle, t.node_id, driven.goal_id)
+                return
+            reason = "the dispatcher did not answer" if answer is None else answer.reason
+            if truck.goal is driven:
+                truck.goal = None
+                truck.book.failed = reason
+                truck.add_errors(
+                    [error("orderError", f"node {t.node_id!r} could not be driven to: {reason}", nodeId=t.node_id,
+                           orderId=truck.book.order_id, orderUpdateId=truck.book.order_update_id)]
+                )  # fmt: skip
+                self.publish_state(truck)
+
+    def _stop_goal(self, truck: Truck, reason: str) -> None:
+        if truck.goal is None:
+            return
+        truck.goal.cancelling = True
+        request = DispatchRequest(stamp=now_ns(), action="cancel", vehicle=truck.vehicle, source=SOURCE, reason=reason)
+        self.later(partial(self._cancel, truck, request))
+
+    def _cancel(self, truck: Truck, request: DispatchRequest) -> None:
+        answer = self._query(DISPATCH_REQUEST.key("_", root=self.runtime.root), request.to_json())
+        if answer is None or not answer.accepted:
+            log.warning("%s: cancel refused: %s", truck.vehicle, answer.reason if answer else "no answer")
+            with self._lock:  # the controller has no goal of ours left (or cannot be reached): nothing to wait for
+                if truck.goal is not None and truck.goal.cancelling:
+                    truck.goal = None
+
+    def _query(self, key: str, payload: bytes) -> DispatchReply | None:
+        for response in self.runtime.session.get(key, payload=payload, timeout=QUERY_TIMEOUT):
+            if response.ok is None:
+                continue
+            try:
+                return decode(DispatchReply, response.ok.payload.to_bytes())
+            except MessageRejected as problem:
+                self.runtime.health.reject(problem.reason, key)
+        return None
+
+    def later(self, send: Callable[[], object]) -> None:
+        self._outbox.put(send)
+
+    def _send_later(self) -> None:
+        while not self.runtime.stop_event.is_set():
+            try:
+                send = self._outbox.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                send()
+            except Exception:
+                self.runtime.health.reject("send_error", "see the log")
+                log.exception("vda5050: sending failed")
+
+    def on_goal_status(self, message: Message, key: str) -> None:
+        assert isinstance(message, GoalStatus)
+        truck = self._known(key, message.vehicle)
+        if truck is None:
+            return
+        with self._lock:
+            driven = truck.goal
+            if driven is None or message.goal_id != driven.goal_id or message.state in ("accepted", "active"):
+                return
+            truck.goal = None
+            t = driven.target
+            if message.state == "succeeded":
+                truck.book.reached(t.node_id, t.sequence_id)
+                log.info("%s: node %s reached (%s m)", truck.vehicle, t.node_id, message.error_position)
+            elif not driven.cancelling:
+                truck.book.failed = message.reason or message.state
+                truck.add_errors(
+                    [error("navigationError", f"goal to node {t.node_id!r} {message.state}: {message.reason}",
+                           nodeId=t.node_id, orderId=truck.book.order_id, orderUpdateId=truck.book.order_update_id)]
+                )  # fmt: skip
+            self._drive(truck)
+            self.publish_state(truck)
+
+    def _finish_waiting(self, truck: Truck, now: float) -> None:
+        """cancelOrder and startPause are done when the truck has no goal left and stands still."""
+        if not truck.waiting_actions or truck.goal is not None or truck.sending or truck.view.driving(now):
+            return
+        for action in truck.waiting_actions:
+            if action.actionType == "cancelOrder":
+                truck.book.cancel()
+            truck.book.record_action(instant_action_state(action.actionId, action.actionType, ActionStatus.FINISHED))
+        truck.waiting_actions.clear()
+        self.publish_state(truck)
