@@ -206,7 +206,9 @@ class Gateway(Inbox, Driving):
                 self._finish_waiting(truck, now)
                 self._drive(truck)
                 if not self._event(truck, now) and now >= truck.next_state:
+                    due = truck.next_state + STATE_PERIOD  # on the 1 s cadence, not 1 s after this tick
                     self.publish_state(truck)
+                    truck.next_state = due if due > now else now + STATE_PERIOD
                 if now >= truck.next_visualization:
                     due = truck.next_visualization + VISUALIZATION_PERIOD
                     truck.next_visualization = due if due > now else now + VISUALIZATION_PERIOD

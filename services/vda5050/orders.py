@@ -113,15 +113,16 @@ class OrderBook:
         return target_for(end, start, edge.maxSpeed)
 
     def node_states(self) -> list[NodeState]:
+        """The nodes left, as the state shows them (built unvalidated: every value comes from a validated order)."""
         return [
-            NodeState(
+            NodeState.model_construct(
                 nodeId=n.nodeId,
                 sequenceId=n.sequenceId,
                 nodeDescription=n.nodeDescription,
                 released=n.released,
                 nodePosition=None
                 if n.nodePosition is None
-                else OutNodePosition(
+                else OutNodePosition.model_construct(
                     x=n.nodePosition.x,
                     y=n.nodePosition.y,
                     theta=n.nodePosition.theta,
@@ -135,7 +136,9 @@ class OrderBook:
 
     def edge_states(self) -> list[EdgeState]:
         return [
-            EdgeState(edgeId=e.edgeId, sequenceId=e.sequenceId, edgeDescription=e.edgeDescription, released=e.released)
+            EdgeState.model_construct(
+                edgeId=e.edgeId, sequenceId=e.sequenceId, edgeDescription=e.edgeDescription, released=e.released
+            )
             for e in self.edges
         ]
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, Literal
 
 from schemas.vda5050 import (
     MAX_ACTIONS,
@@ -26,6 +27,7 @@ from schemas.vda5050 import (
 from schemas.vehicle import VehicleProfile
 from services.vda5050.orders import OrderBook
 
+EStopState = Literal["AUTOACK", "MANUAL", "REMOTE", "NONE"]
 POSE_FRESH = 1.0
 """s: a pose older than this (by the gateway's clock) leaves ``positionInitialized`` false."""
 FEEDBACK_FRESH = 1.0
@@ -33,6 +35,10 @@ MOVING = 0.01
 """m/s: a measured wheel speed above this is ``driving``."""
 SERVICES = ("localisation", "controller", "plc")
 INSTANT_ACTIONS = ("cancelOrder", "startPause", "stopPause", "stateRequest", "factsheetRequest")
+NO_BATTERY = BatteryState(batteryCharge=100.0, charging=False)
+BATTERY_NOT_MEASURED = Information(
+    infoType="batteryNotMeasured", infoDescription="this truck reports no battery: batteryCharge is not a measurement"
+)
 
 
 @dataclass
@@ -56,7 +62,7 @@ class TruckView:
     def driving(self, now: float) -> bool:
         return now - self.feedback_time <= FEEDBACK_FRESH and abs(self.v) > MOVING
 
-    def estop(self, now: float) -> str:
+    def estop(self, now: float) -> EStopState:
         """``safetyState.eStop``: REMOTE for a hold set over the bus, MANUAL for the truck's own button."""
         if self.estop_holds:
             return "REMOTE"
@@ -69,7 +75,7 @@ def position(view: TruckView, map_id: str, now: float) -> AgvPosition | None:
     if view.pose is None:
         return None
     x, y, theta = view.pose
-    return AgvPosition(
+    return AgvPosition.model_construct(
         x=x,
         y=y,
         theta=theta,
@@ -84,7 +90,8 @@ def velocity(view: TruckView, profile: VehicleProfile, now: float) -> Velocity |
     if now - view.feedback_time > FEEDBACK_FRESH:
         return None
     v, delta = view.v, view.delta
-    return Velocity(vx=v * math.cos(delta), vy=0.0, omega=-(v / profile.geometry.wheelbase) * math.sin(delta))
+    omega = -(v / profile.geometry.wheelbase) * math.sin(delta)
+    return Velocity.model_construct(vx=v * math.cos(delta), vy=0.0, omega=omega)
 
 
 def live_errors(view: TruckView, now: float) -> list[VdaError]:
@@ -113,42 +120,38 @@ def build_state(
     header: dict[str, object],
     order_errors: list[VdaError],
 ) -> State:
-    return State.model_validate(
-        {
-            **header,
-            "orderId": book.order_id,
-            "orderUpdateId": book.order_update_id,
-            "zoneSetId": book.zone_set_id,
-            "lastNodeId": book.last_node_id,
-            "lastNodeSequenceId": book.last_node_sequence_id,
-            "nodeStates": book.node_states(),
-            "edgeStates": book.edge_states(),
-            "agvPosition": position(view, map_id, now),
-            "velocity": velocity(view, profile, now),
-            "driving": view.driving(now),
-            "paused": book.paused,
-            "newBaseRequest": False,
-            "actionStates": list(book.action_states.values()),
-            "batteryState": BatteryState(batteryCharge=100.0, charging=False),
-            "operatingMode": "AUTOMATIC",
-            "errors": [*order_errors, *live_errors(view, now)],
-            "information": [
-                Information(
-                    infoType="batteryNotMeasured",
-                    infoDescription="this truck reports no battery: batteryCharge is not a measurement",
-                )
-            ],
-            "safetyState": SafetyState(eStop=view.estop(now), fieldViolation=False),
-        }
-    )
+    """The truck's state. Built without validating it again (on every event, and 1 Hz per truck: validating the
+    whole state cost the event path more than the MQTT hop did): every part is made here or validated where it
+    was made, and the tests check the result against the standard's schema."""
+    values: dict[str, Any] = {
+        **header,
+        "orderId": book.order_id,
+        "orderUpdateId": book.order_update_id,
+        "zoneSetId": book.zone_set_id,
+        "lastNodeId": book.last_node_id,
+        "lastNodeSequenceId": book.last_node_sequence_id,
+        "nodeStates": book.node_states(),
+        "edgeStates": book.edge_states(),
+        "agvPosition": position(view, map_id, now),
+        "velocity": velocity(view, profile, now),
+        "driving": view.driving(now),
+        "paused": book.paused,
+        "newBaseRequest": False,
+        "actionStates": list(book.action_states.values()),
+        "batteryState": NO_BATTERY,
+        "operatingMode": "AUTOMATIC",
+        "errors": [*order_errors, *live_errors(view, now)],
+        "information": [BATTERY_NOT_MEASURED],
+        "safetyState": SafetyState.model_construct(eStop=view.estop(now), fieldViolation=False),
+    }
+    return State.model_construct(**values)
 
 
 def build_visualization(
     view: TruckView, profile: VehicleProfile, map_id: str, now: float, header: dict[str, object]
 ) -> Visualization:
-    return Visualization.model_validate(
-        {**header, "agvPosition": position(view, map_id, now), "velocity": velocity(view, profile, now)}
-    )
+    values: dict[str, Any] = {**header, "agvPosition": position(view, map_id, now)}
+    return Visualization.model_construct(**values, velocity=velocity(view, profile, now))
 
 
 def build_factsheet(profile: VehicleProfile, header: dict[str, object]) -> Factsheet:
