@@ -63,6 +63,17 @@ if docker run --rm --network host forkfleet:latest status --connect tcp/127.0.0.
 t "plain TCP refused"
 cli status
 cli goal forklift-1 --pose=1,0,0 --wait --wait-timeout 120 | tr '\r' '\n' | tail -1
+# The VDA 5050 gateway: forklift-1's state on the broker's host port (loopback), with the pose just driven to.
+docker run --rm --network host --entrypoint python forkfleet:latest -c "
+import json, threading, paho.mqtt.client as mqtt
+from paho.mqtt.enums import CallbackAPIVersion
+got = threading.Event(); seen = {}
+c = mqtt.Client(CallbackAPIVersion.VERSION2)
+c.on_message = lambda cl, u, m: (seen.update(json.loads(m.payload)), got.set())
+c.connect('127.0.0.1', 1883); c.subscribe('uagv/v2/forkfleet/forklift-1/state'); c.loop_start()
+assert got.wait(10), 'no VDA 5050 state from the gateway'
+p = seen['agvPosition']; assert abs(p['x'] - 1) < 0.1 and abs(p['y']) < 0.1, p
+print('vda5050 state', seen['serialNumber'], 'at', round(p['x'], 3), round(p['y'], 3))"
 docker compose stop recorder >/dev/null
 docker run --rm -v forkfleet_recordings:/r --entrypoint python forkfleet:latest -c "
 import glob; from mcap.reader import make_reader
