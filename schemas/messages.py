@@ -203,6 +203,8 @@ class ActuatorFeedback(Message):
     """The epoch of the commands the plc obeys (None: none taken yet)."""
     estop_holds: list[Identity] = Field(default_factory=list, max_length=MAX_ESTOP_HOLDS)
     """Who holds the e-stop engaged (empty: released)."""
+    battery: float | None = Field(default=None, ge=0.0, le=100.0, description="%")
+    """State of charge, where the PLC reports it (``None``: it does not)."""
 
 
 class EStop(Message):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -105,7 +106,7 @@ def test_a_map_from_a_file_for_another_plc(tmp_path: Path) -> None:
     path = tmp_path / "map.json"
     path.write_text(json.dumps(data))
     rmap = load_map(path)
-    assert rmap.device_id == 7 and rmap.span("holding") == (100, 4) and rmap.span("input") == (200, 6)
+    assert rmap.device_id == 7 and rmap.span("holding") == (100, 4) and rmap.span("input") == (200, 7)
     path.write_text("{}")
     with pytest.raises(RegisterMapError, match=r"map\.json"):
         load_map(path)
@@ -140,6 +141,17 @@ def test_enable_edge_moves_the_truck() -> None:
     drive(model, clock, 1.0, 3.0, heartbeat=1)
     assert model.enabled and model.applied[0] == pytest.approx(1.0, abs=0.01)
     assert model.feedback().status["enabled"]
+
+
+def test_the_simulated_battery_drains_with_the_distance_driven() -> None:
+    clock = Clock()
+    model = plc(clock)
+    write(model, clock, Setpoints(enable=False, heartbeat=1))
+    assert model.feedback().battery == 100.0
+    drive(model, clock, 1.0, 4.0, heartbeat=1)
+    assert model.odometer > 3.0
+    assert model.feedback().battery == pytest.approx(100.0 - PlcConfig().battery_drain * model.odometer)
+    assert Feedback.decode(DEFAULT_MAP, model.input_block()).battery == pytest.approx(model.battery, abs=0.05)
 
 
 def test_watchdog_trips_within_timeout_plus_one_cycle_and_stops_within_the_stopping_distance() -> None:
@@ -293,3 +305,15 @@ def test_a_non_latching_plc_resumes_by_itself_which_is_why_the_service_must_not_
     model.inject_fault(drive=False)
     write(model, clock, Setpoints(enable=True, speed=0.5, heartbeat=heartbeat + 3), cycles=2)
     assert model.enabled
+
+
+def test_the_battery_register_is_optional() -> None:
+    full = Feedback(status={"ready": True}, speed=0.5, battery=87.3)
+    assert Feedback.decode(DEFAULT_MAP, full.encode(DEFAULT_MAP)).battery == pytest.approx(87.3)
+    without = RegisterMap(tuple(r for r in DEFAULT_MAP.registers if r.name != "battery"), DEFAULT_MAP.bits)
+    assert without.span("input") == (0, 6)
+    read = Feedback.decode(without, full.encode(without))
+    assert read.battery is None and read.speed == pytest.approx(0.5)
+    moved = tuple(replace(r, table="holding", address=9) if r.name == "battery" else r for r in DEFAULT_MAP.registers)
+    with pytest.raises(RegisterMapError, match="'battery' must be a input register"):
+        RegisterMap(moved, DEFAULT_MAP.bits)

@@ -124,6 +124,9 @@ def test_a_master_control_drives_an_order_of_three_nodes(stack: Stack, master: N
     assert error_xy < 0.05 / 2 and error_theta < 0.05 / 2, (error_xy, error_theta)  # well inside the deviation
     final = stack.listener.latest("state")
     assert final is not None and (final["lastNodeId"], final["lastNodeSequenceId"]) == ("end", 4)
+    # the simulated PLC's battery, through the plc's feedback: less than full after the drive
+    assert 99.0 < final["batteryState"]["batteryCharge"] < 100.0 and not final["batteryState"]["charging"]
+    assert "information" not in final or not final["information"], final.get("information")
 
 
 def test_every_message_the_gateway_publishes_validates_against_the_standard(stack: Stack) -> None:

@@ -31,6 +31,8 @@ REQUIRED_FIELDS: dict[str, Table] = {
     "heartbeat_echo": "input",
     "odometer": "input",
 }
+OPTIONAL_FIELDS: dict[str, Table] = {"battery": "input"}
+"""Registers a PLC may have: ``battery``, the state of charge in percent (the state a fleet manager shows)."""
 REQUIRED_BITS: dict[str, tuple[str, ...]] = {
     "control": ("enable", "fault_reset", "estop"),
     "status": ("ready", "enabled", "watchdog_tripped", "estop", "drive_fault", "steer_fault"),
@@ -84,6 +86,10 @@ class RegisterMap:
             if reg is None:
                 raise RegisterMapError(f"the map has no {name!r} register")
             if reg.table != table:
+                raise RegisterMapError(f"{name!r} must be a {table} register, not {reg.table}")
+        for name, table in OPTIONAL_FIELDS.items():
+            reg = self.get(name)
+            if reg is not None and reg.table != table:
                 raise RegisterMapError(f"{name!r} must be a {table} register, not {reg.table}")
         for table in ("holding", "input"):
             used: dict[int, str] = {}
@@ -246,6 +252,7 @@ DEFAULT_MAP = RegisterMap(
         ("steer", "input", 2, "i16", 1000.0, "mrad"),
         ("heartbeat_echo", "input", 3, "u16"),
         ("odometer", "input", 4, "i32", 1000.0, "mm"),
+        ("battery", "input", 6, "u16", 10.0, "0.1 %", 100.0),
     ),
     bits=tuple(
         Bit(name, word, bit)
@@ -330,6 +337,8 @@ class Feedback:
     steer: float = 0.0
     heartbeat_echo: int = 0
     odometer: float = 0.0
+    battery: float | None = None
+    """State of charge, percent; ``None`` where the map has no ``battery`` register."""
 
     @classmethod
     def decode(cls, register_map: RegisterMap, block: list[int]) -> Feedback:
@@ -340,6 +349,7 @@ class Feedback:
             steer=values["steer"],
             heartbeat_echo=int(values["heartbeat_echo"]),
             odometer=values["odometer"],
+            battery=values.get("battery"),
         )
 
     def encode(self, register_map: RegisterMap) -> list[int]:
@@ -352,6 +362,7 @@ class Feedback:
                 "steer": self.steer,
                 "heartbeat_echo": self.heartbeat_echo,
                 "odometer": self.odometer,
+                **({"battery": self.battery} if self.battery is not None and register_map.get("battery") else {}),
             },
         )
         return block

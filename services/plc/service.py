@@ -271,6 +271,7 @@ class ActuationService:
             setpoint_reason=reason,
             command_epoch=epoch,
             estop_holds=holds,
+            battery=None if feedback.battery is None else max(0.0, min(100.0, feedback.battery)),
         )
         self.runtime.publish(FEEDBACK, message)
 

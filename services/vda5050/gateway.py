@@ -194,6 +194,7 @@ class Gateway(Inbox, Driving):
                 view.estop_holds = tuple(message.estop_holds)
                 view.estop_button = message.status.estop and not message.estop_holds
                 view.plc_faults = tuple(message.faults)
+                view.battery = message.battery
                 self._event(truck, view.feedback_time)
 
     # -- periodic work -------------------------------------------------------------------------------------

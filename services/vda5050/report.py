@@ -54,6 +54,8 @@ class TruckView:
     estop_holds: tuple[str, ...] = ()
     estop_button: bool = False
     plc_faults: tuple[str, ...] = ()
+    battery: float | None = None
+    """State of charge (%) from the plc's feedback, where its PLC reports one."""
     alive: set[str] = field(default_factory=set)
 
     def position_known(self, now: float) -> bool:
@@ -138,10 +140,12 @@ def build_state(
         "paused": book.paused,
         "newBaseRequest": False,
         "actionStates": list(book.action_states.values()),
-        "batteryState": NO_BATTERY,
+        "batteryState": NO_BATTERY
+        if view.battery is None
+        else BatteryState.model_construct(batteryCharge=view.battery, charging=False),
         "operatingMode": "AUTOMATIC",
         "errors": [*order_errors, *live_errors(view, now)],
-        "information": [BATTERY_NOT_MEASURED],
+        "information": [BATTERY_NOT_MEASURED] if view.battery is None else [],
         "safetyState": SafetyState.model_construct(eStop=view.estop(now), fieldViolation=False),
     }
     return State.model_construct(**values)

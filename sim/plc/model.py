@@ -33,6 +33,8 @@ class PlcConfig:
     """s without a heartbeat change before the drive trips (5 of the plc service's 50 ms cycles)."""
     motors: MotorLimits = field(default_factory=MotorLimits)
     latching: bool = True
+    battery_drain: float = 0.05
+    """Percent of charge per metre driven (a full battery lasts 2 km); the simulated truck never charges."""
 
     @property
     def cycle(self) -> float:
@@ -50,6 +52,7 @@ class PlcModel:
         self.holding = [0] * count
         self.motor = MotorState()
         self.odometer = 0.0
+        self.battery = 100.0
         self.enabled = False
         self.watchdog_tripped = False
         self.estop_latched = False
@@ -105,6 +108,7 @@ class PlcModel:
             steer=float(self.motor.delta),
             heartbeat_echo=heartbeat,
             odometer=self.odometer,
+            battery=self.battery,
         )
 
     # -- the plant side --------------------------------------------------------------------------------------
@@ -155,7 +159,9 @@ class PlcModel:
                 self.target_speed = 0.0  # ramp to a stop; steering stays where it is
                 self.target_steer = float(self.motor.delta) if latched else self.target_steer
             self.motor = motors_step(self.motor, self.target_speed, self.target_steer, limits)
-            self.odometer += abs(float(self.motor.v)) * limits.cycle
+            travelled = abs(float(self.motor.v)) * limits.cycle
+            self.odometer += travelled
+            self.battery = max(0.0, self.battery - self.config.battery_drain * travelled)
 
     def _trip(self, now: float, estop: bool) -> None:
         if estop:
