@@ -204,6 +204,39 @@ class ServiceRuntime:
         thread.start()
         self._workers.append(thread)
 
+    def ask(self, key: str, payload: bytes, model: type[M], timeout: float) -> M | None:
+        """The first valid reply to a query on ``key`` (an invalid one is counted by reason and skipped), or
+        ``None`` when none came within ``timeout`` s."""
+        for response in self.session.get(key, payload=payload, timeout=timeout):
+            if response.ok is None:
+                continue
+            try:
+                return decode(model, response.ok.payload.to_bytes())
+            except MessageRejected as error:
+                self.health.reject(error.reason, key)
+        return None
+
+    def run_sends(self, outbox: queue.Queue[Callable[[], object]], name: str) -> threading.Thread:
+        """A thread that runs ``outbox``'s sends in order until the runtime stops (what waits for another
+        service's answer, so that it holds up neither a Zenoh callback nor the service's loop); a send that
+        raises is counted (``send_error``) and logged, and the next one runs."""
+
+        def sender() -> None:
+            while not self.stop_event.is_set():
+                try:
+                    send = outbox.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                try:
+                    send()
+                except Exception:  # one failed send must not end the sender
+                    self.health.reject("send_error", "see the log")
+                    log.exception("%s: sending failed", self.service)
+
+        thread = threading.Thread(target=sender, name=name, daemon=True)  # not joined on exit: a send may wait
+        thread.start()
+        return thread
+
     def declare(self, entity: Any) -> Any:
         """Keep ``entity`` (a queryable, a token…) to undeclare it on exit."""
         self._declared.append(entity)

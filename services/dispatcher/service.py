@@ -84,7 +84,7 @@ class DispatcherService(MissionDesk):
         rt.serve_queries(rt.key(DISPATCH_REQUEST, "_"), self.handle_request)
         rt.serve_queries(rt.key(DISPATCH_STATUS, "_"), self.handle_status)
         self._outbox = queue.Queue()
-        threading.Thread(target=self._send_later, name="dispatcher-sender", daemon=True).start()
+        rt.run_sends(self._outbox, "dispatcher-sender")
         rt.announce()  # alive once its queries are served
         log.info("dispatcher ready on %s/_/dispatcher/*", rt.root)
         while not rt.stop_event.wait(min(TICK, HEARTBEAT_PERIOD)):
@@ -108,19 +108,6 @@ class DispatcherService(MissionDesk):
             send()
         else:
             self._outbox.put(send)
-
-    def _send_later(self) -> None:
-        assert self._outbox is not None
-        while not self.runtime.stop_event.is_set():
-            try:
-                send = self._outbox.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            try:
-                send()
-            except Exception:  # one failed send must not end the sender
-                self.runtime.health.reject("send_error", "see the log")
-                log.exception("dispatcher: sending failed")
 
     def _refuse(self, counter: str, text: str, **fields: Any) -> bytes:
         """A refusal: counted by ``counter`` in Health, the reason in the reply."""
@@ -287,14 +274,7 @@ class DispatcherService(MissionDesk):
         return reply(answer.accepted, answer.reason, vehicle=goal.vehicle, goal_id=goal.goal_id)
 
     def _query(self, key: str, payload: bytes, model: type[GoalReply], timeout: float) -> GoalReply | None:
-        for response in self.runtime.session.get(key, payload=payload, timeout=timeout):
-            if response.ok is None:
-                continue
-            try:
-                return decode(model, response.ok.payload.to_bytes())
-            except MessageRejected as error:
-                self.runtime.health.reject(error.reason, key)
-        return None
+        return self.runtime.ask(key, payload, model, timeout)
 
     def handle_request(self, payload: bytes, waited: float = 0.0) -> bytes:
         request = self._decode(DispatchRequest, payload, waited, "request")

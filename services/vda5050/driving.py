@@ -11,7 +11,7 @@ import threading
 from collections.abc import Callable
 from functools import partial
 
-from schemas import DispatchReply, DispatchRequest, Goal, GoalStatus, Message, MessageRejected, decode, now_ns
+from schemas import DispatchReply, DispatchRequest, Goal, GoalStatus, Message, now_ns
 from schemas.keys import DISPATCH_GOAL, DISPATCH_REQUEST
 from schemas.vda5050 import ActionStatus, error
 from services.common.runtime import ServiceRuntime
@@ -94,29 +94,10 @@ class Driving:
                     truck.goal = None
 
     def _query(self, key: str, payload: bytes) -> DispatchReply | None:
-        for response in self.runtime.session.get(key, payload=payload, timeout=QUERY_TIMEOUT):
-            if response.ok is None:
-                continue
-            try:
-                return decode(DispatchReply, response.ok.payload.to_bytes())
-            except MessageRejected as problem:
-                self.runtime.health.reject(problem.reason, key)
-        return None
+        return self.runtime.ask(key, payload, DispatchReply, QUERY_TIMEOUT)
 
     def later(self, send: Callable[[], object]) -> None:
         self._outbox.put(send)
-
-    def _send_later(self) -> None:
-        while not self.runtime.stop_event.is_set():
-            try:
-                send = self._outbox.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            try:
-                send()
-            except Exception:
-                self.runtime.health.reject("send_error", "see the log")
-                log.exception("vda5050: sending failed")
 
     def on_goal_status(self, message: Message, key: str) -> None:
         assert isinstance(message, GoalStatus)

@@ -66,7 +66,7 @@ class Gateway(Inbox, Driving):
         rt.subscribe(POSE, self.on_pose, vehicle="*")
         rt.subscribe(FEEDBACK, self.on_feedback, vehicle="*")
         rt.subscribe(GOAL_STATUS, self.on_goal_status, vehicle="*")
-        threading.Thread(target=self._send_later, name="vda5050-sender", daemon=True).start()
+        rt.run_sends(self._outbox, "vda5050-sender")
         rt.announce()
         log.info("vda5050 gateway on %s, interface %s", self.settings.broker.describe(), self.settings.interface)
         try:
