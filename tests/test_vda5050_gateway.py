@@ -142,6 +142,23 @@ def test_every_message_the_gateway_publishes_validates_against_the_standard(stac
     assert all(t.endswith("Z") for t in times)
 
 
+def test_an_intermediate_node_with_room_is_passed_through_without_stopping(stack: Stack, master: NodeMaster) -> None:
+    x, y, theta = stack.pose()
+    c, s = math.cos(theta), math.sin(theta)
+    via = node("via", 2, x + 3.0 * c, y + 3.0 * s, allowedDeviationXY=0.5)  # any heading, half a metre
+    end = node("far", 4, x + 6.0 * c, y + 6.0 * s, theta, allowedDeviationXY=0.05)
+    master.command(cmd="order", order=order("through", [node("t0", 0, x, y), via, end]))
+    wait_for(lambda: bool(stack.listener.latest("state")["driving"]), 20, "the truck to drive")  # type: ignore[index]
+    since = time.monotonic()
+    done = master.wait(processed("through"), 90, "the order through the via node")
+    assert done["error"] is None, done
+    assert [e["nodeId"] for e in master.events if e["event"] == "nodeTraversed"][-3:] == ["t0", "via", "far"]
+    states = stack.listener.of("state", since)
+    at_via = next(i for i, st in enumerate(states) if st["lastNodeId"] == "via")
+    arrived = next(i for i, st in enumerate(states) if st["lastNodeId"] == "far")
+    assert all(st["driving"] for st in states[max(0, at_via - 3) : arrived - 3]), "the truck stopped on the way"
+
+
 def test_an_edges_max_speed_limits_the_truck(stack: Stack, master: NodeMaster) -> None:
     x, y, theta = stack.pose()
     end = node("slow1", 2, x + 3.0 * math.cos(theta), y + 3.0 * math.sin(theta), theta)

@@ -50,6 +50,23 @@ def test_an_order_becomes_goals_one_edge_at_a_time() -> None:
     assert not book.active and book.next_target(None) is None and book.last_node_id == "c"
 
 
+def test_an_intermediate_node_with_room_is_passed_through() -> None:
+    book = OrderBook()
+    nodes = [node("a", 0, 0, 0), node("b", 2, 3, 0, allowedDeviationXY=0.5, allowedDeviationTheta=0.4),
+             node("c", 4, 6, 0, 0.0, allowedDeviationXY=0.5), node("d", 6, 9, 0, 0.0, released=False)]  # fmt: skip
+    assert book.receive(parse(order("o1", nodes)), SITE, AT_ORIGIN, "NONE")[0] == "accepted"
+    target = book.next_target(AT_ORIGIN)
+    assert target is not None and (target.pass_radius, target.pass_heading) == (0.25, 0.2)
+    book.reached("b", 2)
+    last = book.next_target((3.0, 0.0, 0.0))  # the base ends at c: the truck stops there (the horizon waits)
+    assert last is not None and last.node_id == "c" and last.pass_radius is None
+    tight = [node("a", 0, 0, 0), node("b", 2, 3, 0, allowedDeviationXY=0.1), node("c", 4, 6, 0, 0.0)]
+    book = OrderBook()
+    book.receive(parse(order("o2", tight)), SITE, AT_ORIGIN, "NONE")
+    target = book.next_target(AT_ORIGIN)
+    assert target is not None and target.pass_radius is None  # 0.1 m: a stop
+
+
 def test_a_node_without_theta_is_approached_along_its_edge() -> None:
     book = OrderBook()
     data = order("o1", [node("a", 0, 1, 1), node("b", 2, 1, 4)])

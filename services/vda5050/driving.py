@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import queue
 import threading
 from collections.abc import Callable
@@ -47,6 +48,23 @@ class Driving:
         goal = DrivenGoal(f"vda.{self._run_id}.{next(self._goals)}", target)
         truck.goal, truck.sending = goal, True
         self.later(partial(self._send_goal, truck, goal))
+
+    def _pass_through(self, truck: Truck, pose: tuple[float, float, float]) -> None:
+        """An intermediate node the truck may pass through counts as reached once the truck is within its pass
+        radius (and heading): the next goal goes out at once and replaces this one, so the truck drives on."""
+        driven = truck.goal
+        if driven is None or driven.cancelling or truck.sending:
+            return
+        t, radius = driven.target, driven.target.pass_radius
+        if radius is None or math.hypot(pose[0] - t.x, pose[1] - t.y) > radius:
+            return
+        if t.pass_heading is not None and abs(math.remainder(pose[2] - t.theta, math.tau)) > t.pass_heading:
+            return
+        truck.goal = None  # its end (canceled, replaced by the next goal) is no longer ours to follow
+        truck.book.reached(t.node_id, t.sequence_id)
+        log.info("%s: node %s passed through", truck.vehicle, t.node_id)
+        self._drive(truck)
+        self.publish_state(truck)
 
     def _send_goal(self, truck: Truck, driven: DrivenGoal) -> None:
         t = driven.target

@@ -184,6 +184,7 @@ class Gateway(Inbox, Driving):
                 truck.view.pose, truck.view.quality = (message.x, message.y, message.theta), message.quality
                 truck.view.pose_time = now = self.clock()
                 self._event(truck, now)
+                self._pass_through(truck, truck.view.pose)
 
     def on_feedback(self, message: Message, key: str) -> None:
         assert isinstance(message, ActuatorFeedback)

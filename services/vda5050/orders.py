@@ -13,7 +13,7 @@ The rules follow the standard's order handling (``docs/vda5050.md``):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from schemas.vda5050 import (
     ActionState,
@@ -38,6 +38,8 @@ INSIDE_SHARE = 0.5
 """A goal's tolerance is this share of the node's allowed deviation: the truck stops well inside it."""
 MAX_ACTION_STATES = 100
 MIN_SPEED = 0.05
+PASS_THROUGH = 0.25
+"""m: an intermediate node allowing this much deviation or more is passed through without stopping."""
 """m/s: an edge's ``maxSpeed`` below this is refused (the truck would not get anywhere)."""
 
 
@@ -54,6 +56,13 @@ class Target:
     tolerance_heading: float
     max_speed: float | None = None
     """The edge's ``maxSpeed`` (m/s), the goal's speed limit; ``None``: the truck's own."""
+    pass_radius: float | None = None
+    """An intermediate node that allows at least ``PASS_THROUGH`` of deviation is passed through: it counts as
+    reached once the truck is within this radius of it (half its deviation), and the next goal is sent at once.
+    ``None``: the truck stops on it."""
+    pass_heading: float | None = None
+    """With ``pass_radius``: the heading error allowed there too (half the node's ``allowedDeviationTheta``), or
+    ``None`` when the node allows any heading."""
 
 
 @dataclass(frozen=True)
@@ -110,7 +119,14 @@ class OrderBook:
         if end is None or end.nodePosition is None:
             return None
         start = self.last_position or (None if pose is None else (pose[0], pose[1]))
-        return target_for(end, start, edge.maxSpeed)
+        target = target_for(end, start, edge.maxSpeed)
+        following = next((e for e in self.edges if e.sequenceId == end.sequenceId + 1), None)
+        deviation = end.nodePosition.allowedDeviationXY or 0.0
+        if following is not None and following.released and deviation >= PASS_THROUGH:
+            theta = end.nodePosition.allowedDeviationTheta
+            heading = INSIDE_SHARE * theta if theta else None
+            target = replace(target, pass_radius=INSIDE_SHARE * deviation, pass_heading=heading)
+        return target
 
     def node_states(self) -> list[NodeState]:
         """The nodes left, as the state shows them (built unvalidated: every value comes from a validated order)."""
