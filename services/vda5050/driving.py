@@ -16,7 +16,7 @@ from schemas import DispatchReply, DispatchRequest, Goal, GoalStatus, Message, n
 from schemas.keys import DISPATCH_GOAL, DISPATCH_REQUEST
 from schemas.vda5050 import ActionStatus, error
 from services.common.runtime import ServiceRuntime
-from services.vda5050.orders import instant_action_state
+from services.vda5050.orders import Target, instant_action_state
 from services.vda5050.truck import DrivenGoal, GatewaySettings, Truck
 
 log = logging.getLogger(__name__)
@@ -89,12 +89,16 @@ class Driving:
             reason = "the dispatcher did not answer" if answer is None else answer.reason
             if truck.goal is driven:
                 truck.goal = None
-                truck.book.failed = reason
-                truck.add_errors(
-                    [error("orderError", f"node {t.node_id!r} could not be driven to: {reason}", nodeId=t.node_id,
-                           orderId=truck.book.order_id, orderUpdateId=truck.book.order_update_id)]
-                )  # fmt: skip
+                self._failed(truck, t, "orderError", reason, f"node {t.node_id!r} could not be driven to: {reason}")
                 self.publish_state(truck)
+
+    @staticmethod
+    def _failed(truck: Truck, target: Target, kind: str, reason: str, text: str) -> None:
+        """The order stops at ``target`` (until the master cancels or updates it), with the error saying why."""
+        book = truck.book
+        book.failed = reason
+        refs = {"nodeId": target.node_id, "orderId": book.order_id, "orderUpdateId": book.order_update_id}
+        truck.add_errors([error(kind, text, **refs)])
 
     def _stop_goal(self, truck: Truck, reason: str) -> None:
         if truck.goal is None:
@@ -132,11 +136,8 @@ class Driving:
                 truck.book.reached(t.node_id, t.sequence_id)
                 log.info("%s: node %s reached (%s m)", truck.vehicle, t.node_id, message.error_position)
             elif not driven.cancelling:
-                truck.book.failed = message.reason or message.state
-                truck.add_errors(
-                    [error("navigationError", f"goal to node {t.node_id!r} {message.state}: {message.reason}",
-                           nodeId=t.node_id, orderId=truck.book.order_id, orderUpdateId=truck.book.order_update_id)]
-                )  # fmt: skip
+                text = f"goal to node {t.node_id!r} {message.state}: {message.reason}"
+                self._failed(truck, t, "navigationError", message.reason or message.state, text)
             self._drive(truck)
             self.publish_state(truck)
 

@@ -193,7 +193,7 @@ class Gateway(Inbox, Driving):
                 view = truck.view
                 view.v, view.delta, view.feedback_time = message.v, message.delta, self.clock()
                 view.estop_holds = tuple(message.estop_holds)
-                view.estop_button = message.status.estop and not message.estop_holds
+                view.estop_button = message.status.estop
                 view.plc_faults = tuple(message.faults)
                 view.battery = message.battery
                 self._event(truck, view.feedback_time)
@@ -208,12 +208,11 @@ class Gateway(Inbox, Driving):
                 self._finish_waiting(truck, now)
                 self._drive(truck)
                 if not self._event(truck, now) and now >= truck.next_state:
-                    due = truck.next_state + STATE_PERIOD  # on the 1 s cadence, not 1 s after this tick
+                    due = _next(truck.next_state, STATE_PERIOD, now)
                     self.publish_state(truck)
-                    truck.next_state = due if due > now else now + STATE_PERIOD
+                    truck.next_state = due
                 if now >= truck.next_visualization:
-                    due = truck.next_visualization + VISUALIZATION_PERIOD
-                    truck.next_visualization = due if due > now else now + VISUALIZATION_PERIOD
+                    truck.next_visualization = _next(truck.next_visualization, VISUALIZATION_PERIOD, now)
                     header = truck.header("visualization", self.settings.manufacturer)
                     vis = build_visualization(truck.view, truck.profile, self.settings.map_id, now, header)
                     self._send(truck, "visualization", vis.to_json())
@@ -230,3 +229,10 @@ class Gateway(Inbox, Driving):
         truck.signature = signature
         self.publish_state(truck)
         return True
+
+
+def _next(due: float, period: float, now: float) -> float:
+    """The next time on a ``period`` cadence after ``due`` (not ``period`` after the tick that was late for it),
+    or ``period`` from now when the cadence has fallen behind."""
+    following = due + period
+    return following if following > now else now + period

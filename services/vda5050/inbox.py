@@ -13,7 +13,7 @@ from pydantic import ValidationError
 
 from schemas.vda5050 import MAX_FRAME, PROTOCOL_VERSION, Action, ActionStatus, InstantActions, Order, VdaError, error
 from services.common.runtime import ServiceRuntime
-from services.vda5050.orders import instant_action_state
+from services.vda5050.orders import instant_action_state, order_refs
 from services.vda5050.truck import GatewaySettings, Truck
 
 log = logging.getLogger(__name__)
@@ -76,15 +76,9 @@ class Inbox:
                 truck, [error("validationError", f"invalid order: {_first(problem)}", topic="order", **refs)], "order"
             )
             return
-        refs = {
-            "topic": "order",
-            "headerId": order.headerId,
-            "orderId": order.orderId,
-            "orderUpdateId": order.orderUpdateId,
-        }
         header = self._header_problem(truck, order)
         if header is not None:
-            self._refused(truck, [error("validationError", header, **refs)], "order")
+            self._refused(truck, [error("validationError", header, **order_refs(order))], "order")
             return
         outcome, errors = truck.book.receive(order, truck.site, truck.view.pose, truck.view.estop(self.clock()))
         if outcome == "rejected":

@@ -164,12 +164,7 @@ class OrderBook:
     ) -> tuple[str, list[VdaError]]:
         """Take an order or an update. Returns what became of it (``accepted``, ``ignored`` or ``rejected``) and
         the errors to report (each names the ``orderId`` and ``orderUpdateId``)."""
-        refs = {
-            "topic": "order",
-            "headerId": order.headerId,
-            "orderId": order.orderId,
-            "orderUpdateId": order.orderUpdateId,
-        }
+        refs = order_refs(order)
         problems = check_order(order, site)
         if problems:
             return "rejected", problems
@@ -240,14 +235,19 @@ class OrderBook:
             self.action_states.pop(next(iter(self.action_states)))
 
 
-def check_order(order: Order, site: Site) -> list[VdaError]:
-    """What is wrong with an order on its own (its structure, its map, its workspace, its actions)."""
-    refs = {
+def order_refs(order: Order) -> dict[str, object]:
+    """The references every error about ``order`` carries, so that a master can match it to the order."""
+    return {
         "topic": "order",
         "headerId": order.headerId,
         "orderId": order.orderId,
         "orderUpdateId": order.orderUpdateId,
     }
+
+
+def check_order(order: Order, site: Site) -> list[VdaError]:
+    """What is wrong with an order on its own (its structure, its map, its workspace, its actions)."""
+    refs = order_refs(order)
     nodes, edges = order.nodes, order.edges
     if len(edges) != len(nodes) - 1:
         text = f"{len(nodes)} nodes need {len(nodes) - 1} edges between them, not {len(edges)}"
