@@ -22,12 +22,14 @@ def test_a_goal_forwarded_to_a_truck_expires_when_the_dispatcher_stops_waiting(
     received: list[Goal] = []
     held: list[Any] = []
     answer = threading.Event()  # the stand-in answers only when told: first it is "behind a rack"
+    slow = [0.0]  # s it then takes to answer (a truck on a slow link)
 
     def on_goal(query: Any) -> None:
         goal = decode(Goal, query.payload.to_bytes())
         received.append(goal)
         if answer.is_set():
-            query.reply(query.key_expr, GoalReply(stamp=now_ns(), goal_id=goal.goal_id, accepted=True).to_json())
+            reply = GoalReply(stamp=now_ns(), goal_id=goal.goal_id, accepted=True).to_json()
+            threading.Timer(slow[0], lambda: query.reply(query.key_expr, reply)).start()
         else:
             held.append(query)  # unanswered, and kept: the dispatcher waits for its timeout
 
@@ -62,6 +64,19 @@ def test_a_goal_forwarded_to_a_truck_expires_when_the_dispatcher_stops_waiting(
     replies = [r for r in zsession.get("fleet/_/dispatcher/goal", payload=goal.to_json(), timeout=10.0) if r.ok]
     assert decode(DispatchReply, replies[0].ok.payload.to_bytes()).accepted
 
+    # A truck that takes 3 s to answer (TCP resends on 64 kbit/s Wi-Fi): the dispatcher waits as long as its
+    # sender does, less the time its own reply needs; a sender that waits 2 s is told the truck did not answer.
+    slow[0] = 3.0
+    for goal_id, max_age, accepted in (("slow-1", 5.0, True), ("slow-2", 2.0, False)):
+        goal = goal.model_copy(update={"goal_id": goal_id, "stamp": now_ns(), "max_age": max_age})
+        replies = [r for r in zsession.get("fleet/_/dispatcher/goal", payload=goal.to_json(), timeout=10.0) if r.ok]
+        answered = decode(DispatchReply, replies[0].ok.payload.to_bytes())
+        assert answered.accepted == accepted, answered
+    assert "did not answer within 1.5 s" in answered.reason, answered
+    assert received[-1].max_age <= 2.0, "what reached the truck expires when the dispatcher stops waiting"
+    time.sleep(2.0)  # slow-2's late answer comes and goes
+    slow[0] = 0.0
+
     # A pose that took 5 s to arrive (a slow link): the fleet's view says how old it is by its stamp.
     late = now_ns() - 5_000_000_000
     pose = Pose2D(stamp=late, x=1.0, y=2.0, theta=0.0, quality=90, reflectors=5, source="nav200")
@@ -78,7 +93,7 @@ def test_a_goal_forwarded_to_a_truck_expires_when_the_dispatcher_stops_waiting(
     assert view is not None
     truck = view.vehicles[0]
     assert truck.offline_reason == "plc lost" and truck.since is not None and truck.since >= before, truck
-    assert truck.goal_id == "late-2" and truck.goal_state == "accepted", "nobody decides the truck's goal for it"
+    assert truck.goal_id == "slow-1" and truck.goal_state == "accepted", "nobody decides the truck's goal for it"
     assert len(set(beats)) >= 5 and beats == sorted(beats), "the dispatcher beats the fleet heartbeat"
     queryable.undeclare()
     heartbeat.undeclare()

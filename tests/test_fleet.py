@@ -231,6 +231,8 @@ def test_cli_says_when_no_router_or_dispatcher_answers(capsys: pytest.CaptureFix
         (["goal", "Bad Id", "--pose=1,2,3"], "invalid vehicle id"),
         (["goal", "forklift-1", "--pose=1,2,3", "--tolerance=0.1"], "must be M,RAD"),
         (["estop"], "one of the arguments"),
+        (["goal", "forklift-1", "--pose=1,2,3", "--timeout", "0"], "must be > 0"),
+        (["cancel", "forklift-1", "--timeout", "61"], "must be at most 60 s"),
     ],
 )
 def test_operator_argument_errors(capsys: pytest.CaptureFixture[str], argv: list[str], message: str) -> None:

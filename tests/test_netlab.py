@@ -294,7 +294,9 @@ def test_a_lossy_link_and_a_slow_link_for_30_s_each_with_goals(one_truck: NetLab
     ):
         began = time.time_ns()
         lab.loss(truck, 0.2) if impairment == "loss" else lab.rate(truck, 64)
-        sent = lab.cli(fleet, ["goal", truck, pose, "--id", goal_id, "--controller", "robust"])
+        # An operator on a link this bad gives the truck longer to answer than the default 5 s: a TCP segment
+        # lost twice in a row (loss, or the rate limiter's full queue) holds the answer back 1-3 s.
+        sent = lab.cli(fleet, ["goal", truck, pose, "--id", goal_id, "--controller", "robust", "--timeout", "10"])
         assert sent.returncode == 0, sent.stdout + sent.stderr
         time.sleep(30.0)
         ended = time.time_ns()

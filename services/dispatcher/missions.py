@@ -15,8 +15,11 @@ from services.common.runtime import ServiceRuntime
 from services.dispatcher.fleet import FleetState, MissionRun, VehicleInfo
 
 log = logging.getLogger(__name__)
-FORWARD_TIMEOUT = 2.0
-"""s the dispatcher waits for a controller's answer."""
+FORWARD_TIMEOUT = 5.0
+"""s the dispatcher waits at most for a controller's answer (less when its own sender waits less): over a truck's
+Wi-Fi at 64 kbit/s, a TCP segment lost twice holds an answer back 1–2 s."""
+REPLY_MARGIN = 0.5
+"""s of its sender's wait the dispatcher keeps for its own reply to cross back."""
 RECONCILE_GRACE = 2.0
 """s after a truck's return before its paused mission's step is checked: its controller repeats the goal's last
 status when it hears the fleet's heartbeat again, and publishes its state at the pose rate."""

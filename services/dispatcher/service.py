@@ -53,7 +53,7 @@ from services.common.runtime import ServiceRuntime
 from services.dispatcher.estops import HeldEStops
 from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, VehicleInfo
 from services.dispatcher.heartbeat import HEARTBEAT_PERIOD, Heartbeat
-from services.dispatcher.missions import FORWARD_TIMEOUT, MissionDesk, reply
+from services.dispatcher.missions import FORWARD_TIMEOUT, REPLY_MARGIN, MissionDesk, reply
 
 log = logging.getLogger(__name__)
 TICK = 0.1
@@ -248,13 +248,13 @@ class DispatcherService(MissionDesk):
     def _forward(self, goal: Goal) -> bytes:
         """Send a goal to its truck's controller, within what is left of the goal's own ``max_age``."""
         left = goal.max_age - (now_ns() - goal.stamp) / 1e9
-        if left <= 0.05:
+        if left <= REPLY_MARGIN + 0.05:
             return self._refuse("stale_request", f"goal {goal.goal_id} is out of time before it could be sent")
         key = GOAL.key(goal.vehicle, root=self.runtime.root)
         # The truck may act on it only while this dispatcher still waits for the answer: a goal held up on the
         # way (a Wi-Fi dropout shorter than the link's lease) and delivered after the operator was told it failed
         # is refused by the controller as too old.
-        wait = min(FORWARD_TIMEOUT, left)
+        wait = min(FORWARD_TIMEOUT, left - REPLY_MARGIN)
         goal = goal.model_copy(update={"max_age": goal.max_age - left + wait})
         answer = self._query(key, goal.to_json(), GoalReply, wait)
         if answer is None:
@@ -312,7 +312,7 @@ class DispatcherService(MissionDesk):
             reason=request.reason or f"canceled by {request.source}",
             max_age=request.max_age,
         )
-        answer = self._query(key, cancel.to_json(), GoalReply, max(0.1, min(FORWARD_TIMEOUT, left)))
+        answer = self._query(key, cancel.to_json(), GoalReply, max(0.1, min(FORWARD_TIMEOUT, left - REPLY_MARGIN)))
         if answer is None:
             return self._refuse(
                 "controller_silent", f"controller of {request.vehicle} did not answer", vehicle=request.vehicle

@@ -8,13 +8,17 @@ from types import TracebackType
 from typing import Any, TypeVar
 
 from schemas import Message, MessageRejected, decode
+from schemas.common import DEFAULT_MAX_AGE
 from schemas.keys import KeySpec
 from services.common.zenoh_config import ZenohSettings, add_zenoh_arguments, settings_from_args
+from tools.args import positive_float
 
 OPERATOR = "operator/default"
 """The identity operator commands connect as with ``--tls`` (``--identity operator/<name>`` for another)."""
 
 M = TypeVar("M", bound=Message)
+MAX_REQUEST_AGE = 60.0
+"""s: the longest ``max_age`` a request may carry."""
 
 
 class OperatorError(RuntimeError):
@@ -25,8 +29,23 @@ class OperatorError(RuntimeError):
         self.code = code
 
 
+def request_timeout(text: str) -> float:
+    """``--timeout``: what a request's ``max_age`` allows, (0, 60] s."""
+    value = positive_float(text)
+    if value > MAX_REQUEST_AGE:
+        raise argparse.ArgumentTypeError(f"{text!r} must be at most {MAX_REQUEST_AGE:g} s")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the dispatcher (default 3)")
+    parser.add_argument(
+        "--timeout",
+        type=request_timeout,
+        default=DEFAULT_MAX_AGE,
+        metavar="S",
+        help=f"seconds to wait for the dispatcher's answer, the truck's included (default {DEFAULT_MAX_AGE:g}); a "
+        "request still on its way after that is refused, never acted on late",
+    )
     add_zenoh_arguments(parser)
 
 

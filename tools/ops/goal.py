@@ -107,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
         controller=args.controller,
         timeout=args.goal_timeout,
         max_speed=args.max_speed,
+        max_age=args.timeout,
     )
     follower = Follower()
     follower.goal_id = goal.goal_id

@@ -36,7 +36,9 @@ def cancel_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Arg
 
 
 def run_cancel(args: argparse.Namespace) -> int:
-    request = DispatchRequest(stamp=now_ns(), action="cancel", vehicle=args.vehicle, reason="canceled by operator")
+    request = DispatchRequest(
+        stamp=now_ns(), action="cancel", vehicle=args.vehicle, reason="canceled by operator", max_age=args.timeout
+    )
     try:
         with Bus(args) as bus:
             answer = bus.query(DISPATCH_REQUEST, request, DispatchReply)
@@ -60,7 +62,12 @@ def estop_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 def run_estop(args: argparse.Namespace) -> int:
     vehicle = "any" if args.all else args.vehicle
     request = DispatchRequest(
-        stamp=now_ns(), action="release" if args.release else "estop", vehicle=vehicle, source="cli", reason=args.reason
+        stamp=now_ns(),
+        action="release" if args.release else "estop",
+        vehicle=vehicle,
+        source="cli",
+        reason=args.reason,
+        max_age=args.timeout,
     )
     try:
         with Bus(args) as bus:
