@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("tools.simulate", "run one offline closed-loop simulation"),
     "montecarlo": ("tools.montecarlo", "run many simulations at once (numpy batch)"),
     "paper": ("tools.paper", "reproduce the paper's figures and claims"),
+    "floor": ("tools.floor", "the time-optimal arrival (CasADi), against T* and a controller"),
     "tune": ("tools.tune", "derive Ω_l thresholds from noise bounds"),
     "bench": ("tools.bench", "run a benchmark and write bench-results/NAME.json"),
     "nav200": ("tools.nav200_cmd", "NAV200 tools: decode telegrams, probe a sensor, run the emulator"),
