@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -101,25 +102,35 @@ def in_goal_frame(start: Pose, goal: Pose) -> Pose:
     return (c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(start[2] - goal[2])))
 
 
-def _rate(state: Any, control: Any, wheelbase: float) -> Any:
-    import casadi as ca
+def _rate(state: Any, control: Any, wheelbase: float, symbolic: bool) -> Any:
+    """The state's rate of change: the paper's kinematics, the drive's and the steering's integrators. On CasADi
+    symbols for the solver, or on numpy floats for the check that does without it."""
+    cos: Callable[[Any], Any]
+    sin: Callable[[Any], Any]
+    stack: Callable[..., Any]
+    if symbolic:
+        import casadi as ca
 
+        cos, sin, stack = ca.cos, ca.sin, ca.vertcat
+    else:
+        cos, sin, stack = math.cos, math.sin, lambda *rows: np.array(rows)
     theta, v, delta, delta_rate = state[2], state[3], state[4], state[5]
-    return ca.vertcat(
-        v * ca.cos(theta) * ca.cos(delta),
-        v * ca.sin(theta) * ca.cos(delta),
-        -(v / wheelbase) * ca.sin(delta),
+    return stack(
+        v * cos(theta) * cos(delta),
+        v * sin(theta) * cos(delta),
+        -(v / wheelbase) * sin(delta),
         control[0],
         delta_rate,
         control[1],
     )
 
 
-def _rk4(state: Any, control: Any, dt: Any, wheelbase: float) -> Any:
-    k1 = _rate(state, control, wheelbase)
-    k2 = _rate(state + dt / 2 * k1, control, wheelbase)
-    k3 = _rate(state + dt / 2 * k2, control, wheelbase)
-    k4 = _rate(state + dt * k3, control, wheelbase)
+def _rk4(state: Any, control: Any, dt: Any, wheelbase: float, symbolic: bool = True) -> Any:
+    """One RK4 step with the control held."""
+    k1 = _rate(state, control, wheelbase, symbolic)
+    k2 = _rate(state + dt / 2 * k1, control, wheelbase, symbolic)
+    k3 = _rate(state + dt / 2 * k2, control, wheelbase, symbolic)
+    k4 = _rate(state + dt * k3, control, wheelbase, symbolic)
     return state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
@@ -216,34 +227,16 @@ def _solve(
     return float(w[-1]), states, controls
 
 
-def _rate_np(state: NDArray[np.float64], control: NDArray[np.float64], wheelbase: float) -> NDArray[np.float64]:
-    theta, v, delta, delta_rate = state[2], state[3], state[4], state[5]
-    return np.array(
-        [
-            v * math.cos(theta) * math.cos(delta),
-            v * math.sin(theta) * math.cos(delta),
-            -(v / wheelbase) * math.sin(delta),
-            control[0],
-            delta_rate,
-            control[1],
-        ]
-    )
-
-
 def integrate(start: Pose, arrival: Arrival, limits: TruckLimits, finer: int = 10) -> NDArray[np.float64]:
-    """The arrival's controls integrated again from ``start`` (numpy, ``finer`` RK4 steps per interval, not the
-    solver's model): the state at the end, to check that the solution stands on its own."""
+    """The arrival's controls integrated again from ``start`` (numpy floats, ``finer`` RK4 steps per interval, not
+    the solver's graph): the state at the end, to check that the solution stands on its own."""
     n = arrival.controls.shape[1]
     dt = arrival.time / n / finer
     state = np.array([*start, 0.0, 0.0, 0.0])
     for k in range(n):
         control = arrival.controls[:, k]
         for _ in range(finer):
-            k1 = _rate_np(state, control, limits.wheelbase)
-            k2 = _rate_np(state + dt / 2 * k1, control, limits.wheelbase)
-            k3 = _rate_np(state + dt / 2 * k2, control, limits.wheelbase)
-            k4 = _rate_np(state + dt * k3, control, limits.wheelbase)
-            state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            state = _rk4(state, control, dt, limits.wheelbase, symbolic=False)
     return state
 
 
