@@ -41,7 +41,9 @@ certificate names once access control is on)."""
 Count = Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)]
 TolerancePosition = Annotated[float, Field(gt=0.0, le=10.0, description="m")]
 ToleranceHeading = Annotated[float, Field(gt=0.0, le=math.pi, description="rad")]
-MaxAge = Annotated[float, Field(gt=0.0, le=60.0, description="s")]
+MAX_REQUEST_AGE = 60.0
+"""s: the longest a request's sender may say it waits."""
+MaxAge = Annotated[float, Field(gt=0.0, le=MAX_REQUEST_AGE, description="s")]
 DEFAULT_MAX_AGE = 5.0
 """s: a request older than its ``max_age`` (by the receiver's clock) is refused: its sender has stopped waiting."""
 

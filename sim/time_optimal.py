@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from schemas.vehicle import PAPER_TRUCK, VehicleProfile
+from schemas.vehicle import PAPER_TRUCK
 from services.common.numeric import wrap_angle
+from sim.motors import MotorLimits
 
 Pose = tuple[float, float, float]
 SMOOTH_SPEED = 1e-3
@@ -64,15 +65,18 @@ class TruckLimits:
             raise ValueError(f"steer_max must be below pi/2, got {self.steer_max!r}")
 
     @classmethod
-    def for_profile(cls, profile: VehicleProfile, v_max: float | None = None) -> TruckLimits:
+    def for_motors(cls, wheelbase: float, v_max: float, motors: MotorLimits | None) -> TruckLimits:
+        """A simulated truck's limits: its motor model's (the paper's truck's without one), the speed it is allowed
+        capped at the motor's top speed, as T* takes them."""
+        limits = motors or MotorLimits()
         return cls(
-            wheelbase=profile.geometry.wheelbase,
-            accel=profile.drive.accel,
-            braking=profile.drive.braking,
-            v_max=min(v_max or profile.drive.v_max, profile.drive.top_speed),
-            steer_max=profile.steering.delta_max,
-            steer_rate=profile.steering.rate,
-            steer_accel=profile.steering.accel,
+            wheelbase=wheelbase,
+            accel=limits.drive_accel,
+            braking=limits.drive_decel,
+            v_max=min(v_max, limits.drive_speed_max),
+            steer_max=limits.steer_max,
+            steer_rate=limits.steer_rate,
+            steer_accel=limits.steer_accel,
         )
 
 

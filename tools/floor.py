@@ -54,18 +54,8 @@ def measure(scenario: Scenario, starts: list[Pose], args: argparse.Namespace) ->
     """Per start: T*, the floor, the reversals it makes, and the controller's time to goal (None: not arrived)."""
     from sim.time_optimal import TruckLimits
 
-    gains = scenario.params.gains
-    motors = scenario.motors
-    limits = TruckLimits(wheelbase=gains.l, v_max=min(gains.v_max, motors.drive_speed_max if motors else gains.v_max))
-    if motors is not None:
-        limits = replace(
-            limits,
-            accel=motors.drive_accel,
-            braking=motors.drive_decel,
-            steer_max=motors.steer_max,
-            steer_rate=motors.steer_rate,
-            steer_accel=motors.steer_accel,
-        )
+    gains, motors = scenario.params.gains, scenario.motors
+    limits = TruckLimits.for_motors(gains.l, gains.v_max, motors)
     jobs = [(start, scenario.goal, limits, args.intervals) for start in starts]
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:

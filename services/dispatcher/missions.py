@@ -20,6 +20,14 @@ FORWARD_TIMEOUT = 5.0
 Wi-Fi at 64 kbit/s, a TCP segment lost twice holds an answer back 1–2 s."""
 REPLY_MARGIN = 0.5
 """s of its sender's wait the dispatcher keeps for its own reply to cross back."""
+
+
+def answer_wait(left: float) -> float:
+    """s to wait for a truck's answer when the sender waits ``left`` s more: all of it but ``REPLY_MARGIN``, and
+    ``FORWARD_TIMEOUT`` at most."""
+    return min(FORWARD_TIMEOUT, left - REPLY_MARGIN)
+
+
 RECONCILE_GRACE = 2.0
 """s after a truck's return before its paused mission's step is checked: its controller repeats the goal's last
 status when it hears the fleet's heartbeat again, and publishes its state at the pose rate."""

@@ -53,7 +53,7 @@ from services.common.runtime import ServiceRuntime
 from services.dispatcher.estops import HeldEStops
 from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, VehicleInfo
 from services.dispatcher.heartbeat import HEARTBEAT_PERIOD, Heartbeat
-from services.dispatcher.missions import FORWARD_TIMEOUT, REPLY_MARGIN, MissionDesk, reply
+from services.dispatcher.missions import FORWARD_TIMEOUT, REPLY_MARGIN, MissionDesk, answer_wait, reply
 
 log = logging.getLogger(__name__)
 TICK = 0.1
@@ -254,7 +254,7 @@ class DispatcherService(MissionDesk):
         # The truck may act on it only while this dispatcher still waits for the answer: a goal held up on the
         # way (a Wi-Fi dropout shorter than the link's lease) and delivered after the operator was told it failed
         # is refused by the controller as too old.
-        wait = min(FORWARD_TIMEOUT, left - REPLY_MARGIN)
+        wait = answer_wait(left)
         goal = goal.model_copy(update={"max_age": goal.max_age - left + wait})
         answer = self._query(key, goal.to_json(), GoalReply, wait)
         if answer is None:
@@ -312,7 +312,7 @@ class DispatcherService(MissionDesk):
             reason=request.reason or f"canceled by {request.source}",
             max_age=request.max_age,
         )
-        answer = self._query(key, cancel.to_json(), GoalReply, max(0.1, min(FORWARD_TIMEOUT, left - REPLY_MARGIN)))
+        answer = self._query(key, cancel.to_json(), GoalReply, max(0.1, answer_wait(left)))
         if answer is None:
             return self._refuse(
                 "controller_silent", f"controller of {request.vehicle} did not answer", vehicle=request.vehicle

@@ -38,9 +38,9 @@ INSIDE_SHARE = 0.5
 """A goal's tolerance is this share of the node's allowed deviation: the truck stops well inside it."""
 MAX_ACTION_STATES = 100
 MIN_SPEED = 0.05
+"""m/s: an edge's ``maxSpeed`` below this is refused (the truck would not get anywhere)."""
 PASS_THROUGH = 0.25
 """m: an intermediate node allowing this much deviation or more is passed through without stopping."""
-"""m/s: an edge's ``maxSpeed`` below this is refused (the truck would not get anywhere)."""
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from types import TracebackType
 from typing import Any, TypeVar
 
 from schemas import Message, MessageRejected, decode
-from schemas.common import DEFAULT_MAX_AGE
+from schemas.common import DEFAULT_MAX_AGE, MAX_REQUEST_AGE
 from schemas.keys import KeySpec
 from services.common.zenoh_config import ZenohSettings, add_zenoh_arguments, settings_from_args
 from tools.args import positive_float
@@ -17,8 +17,6 @@ OPERATOR = "operator/default"
 """The identity operator commands connect as with ``--tls`` (``--identity operator/<name>`` for another)."""
 
 M = TypeVar("M", bound=Message)
-MAX_REQUEST_AGE = 60.0
-"""s: the longest ``max_age`` a request may carry."""
 
 
 class OperatorError(RuntimeError):
