@@ -34,6 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "nav200": ("tools.nav200_cmd", "NAV200 tools: decode telegrams, probe a sensor, run the emulator"),
     "router": ("tools.router", "a Zenoh router in a Python session"),
     "security": ("tools.security.main", "identities, certificates and the router's ACL for a fleet"),
+    "layout": ("tools.layout_cmd", "check or draw a site's layout (LIF 1.0), or write the reference warehouse"),
     "profile": ("tools.profile_cmd", "show or check a vehicle profile (geometry, limits, NAV200 mount, register map)"),
     "plc": ("services.plc.main", "the PLC actuation service (drive command → Modbus RTU setpoints)"),
     "check": ("tools.check", "exit 0 when liveliness tokens are up (health checks)"),
