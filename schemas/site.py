@@ -48,7 +48,7 @@ class TrafficSettings(_Strict):
     margin: float = Field(default=0.15, ge=0.0, le=1.0)
     """m: how far a truck may stray from its nominal path (tracking, stopping, docking); every resource's area
     is its swept footprint grown by it."""
-    lookahead: float = Field(default=4.0, gt=0.0, le=100.0)
+    lookahead: float = Field(default=3.0, gt=0.0, le=100.0)
     """m: grants reach at least this far ahead of a truck (beyond its braking distance) when the way is free."""
     wait_timeout: float = Field(default=20.0, gt=0.0, le=3600.0)
     """s a truck may wait on another in a cycle before a deadlock is resolved."""

@@ -110,7 +110,7 @@ class FloorSim:
         self.router = Router(self.map, self.motion)
         self.traffic = Traffic(self.table, {vt: self.map}, {vt: self.router})
         names = [f"forklift-{i + 1}" for i in range(config.trucks)]
-        starts = start_nodes(self.table, self.map, names, site.file.start_nodes)
+        starts = start_nodes(self.table, self.map, names, site.file.start_nodes or self._docks(names))
         corners = outline(config.profile)
         self.trucks = [_Truck(n) for n in names]
         poses = []
@@ -133,6 +133,11 @@ class FloorSim:
         self.queue: deque[tuple[str, str]] = deque()
         self._tasks = 0
         self.result = FloorResult(config)
+
+    def _docks(self, names: list[str]) -> dict[str, str]:
+        """Mid-shift: the trucks start off the lanes, in the parking places and then at stations."""
+        places = [*self.map.parking, *sorted(self.map.station_nodes)]
+        return dict(zip(names, places, strict=False))
 
     # -- tasks -----------------------------------------------------------------------------------------------------
     def _refill(self) -> None:

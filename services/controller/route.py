@@ -189,7 +189,10 @@ def follow(
     state = replace(state, step=k)
     end = _run_end(path, k, granted)
     angle = path.turns[end] if end < path.n else path.final_turn
+    # A turn on the spot starts short of the node along the body's heading (``pivot``): short of it driving
+    # forwards, beyond it reversing.
     short = pre_stop(angle, turning_radius(p.wheelbase, p.delta_max)) if angle else 0.0
+    short *= math.cos(path.headings[end - 1] - path.direction(end)) if end >= 1 else 1.0
     left = _along_to(path, k, end, x, y) - short
     if end == path.n and not angle and left <= p.arrival_distance:
         return replace(state, phase="arrive"), FollowCommand(0.0, wheel, arrive=True)

@@ -39,7 +39,7 @@ from services.common.site.layout import SiteMap
 from services.common.site.routes import turn_angle
 
 Kind = Literal["node", "edge", "turn"]
-PART = 3.0
+PART = 1.5
 """m: the longest stretch of an edge that is one resource."""
 SAME_HEADING = 1e-3
 """rad: headings closer than this are one (a node's heading classes)."""
@@ -267,19 +267,24 @@ def standing(table: ResourceTable, vehicle_type: str, node: str) -> int:
 
 def start_nodes(table: ResourceTable, site_map: SiteMap, trucks: list[str], given: Mapping[str, str]) -> dict[str, str]:
     """Where each truck starts: ``given`` where it says, else distinct nodes the stations do not use (parking
-    first, then the layout's order) whose areas keep clear of every other start. ``ValueError`` when the floor
-    has no room for them all."""
+    first, then the layout's order) where a truck standing or turning keeps clear of every other start.
+    ``ValueError`` when the floor has no room for them all."""
     vt = site_map.vehicle_type
+
+    def footprint_of(node: str) -> int:
+        turn = table.turn(vt, node)
+        return standing(table, vt, node) | (1 << turn if turn is not None else 0)
+
     chosen = dict(given)
     taken = 0
     for node in chosen.values():
-        taken |= table.conflict_mask(standing(table, vt, node))
+        taken |= table.conflict_mask(footprint_of(node))
     candidates = [*site_map.parking, *(n for n in site_map.nodes if n not in site_map.parking)]
     for truck in trucks:
         if truck in chosen:
             continue
         for node in candidates:
-            mask = standing(table, vt, node)
+            mask = footprint_of(node)
             if node in site_map.station_nodes or node in chosen.values() or mask & taken:
                 continue
             chosen[truck] = node

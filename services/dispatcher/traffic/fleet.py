@@ -38,6 +38,8 @@ class Wait:
     """The trucks in the way."""
     node: str = ""
     since: float = 0.0
+    next: int = 0
+    """What it asks for next (resources): a truck that has waited long gets it before the others."""
 
 
 @dataclass

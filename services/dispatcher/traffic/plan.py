@@ -81,6 +81,13 @@ class Plan:
         """m from the start to the end of ``step``."""
         return sum(leg.length for leg in self.legs[:step])
 
+    def span(self, first: int, last: int) -> int:
+        """The resources of steps ``first`` to ``last``."""
+        out = 0
+        for k in range(first, last + 1):
+            out |= self.steps[k]
+        return out
+
     def held(self, position: int, granted: int) -> int:
         """The resources from ``position`` in ``sequence`` to the end of step ``granted``."""
         out = 0
@@ -93,43 +100,49 @@ class Plan:
         return self.step_at[min(position, len(self.step_at) - 1)]
 
 
-def _arrival(table: ResourceTable, route: Route, k: int) -> int:
-    """The resource of arriving on the k-th edge's end node: its turning disc when the truck turns there, else
-    the node in the edge's heading."""
+def _standing(table: ResourceTable, vt: str, node: str, heading: float) -> int:
+    index = table.node(vt, node, heading)
+    if index is None:  # the layout's headings always include the edges': a broken table, not a broken route
+        raise ValueError(f"node {node} has no resource for heading {heading:.3f}")
+    return index
+
+
+def _arrival(table: ResourceTable, route: Route, k: int) -> list[int]:
+    """The resources of arriving on the k-th edge's end node: the node in the edge's heading — or, when the truck
+    turns there, the node's turning disc and then the node in the heading it turns to (the disc is released once
+    the turn is done)."""
     vt = route.vehicle_type
     edge = route.steps[k - 1].edge
     turning = route.steps[k].turn if k < len(route.steps) else route.final_turn
-    if turning:
-        turn = table.turn(vt, edge.end)
-        if turn is not None:
-            return turn
-    node = table.node(vt, edge.end, edge.heading)
-    if node is None:  # the layout's headings always include the edges': a broken table, not a broken route
-        raise ValueError(f"node {edge.end} has no resource for heading {edge.heading:.3f}")
-    return node
+    turn = table.turn(vt, edge.end) if turning else None
+    if turn is None:
+        return [_standing(table, vt, edge.end, edge.heading)]
+    after = route.steps[k].edge.heading if k < len(route.steps) else route.final_heading
+    return [turn, _standing(table, vt, edge.end, after)]
 
 
-def start_resource(table: ResourceTable, route: Route) -> int:
+def start_resources(table: ResourceTable, route: Route) -> list[int]:
+    """Where the truck stands at the start: the node in its heading, or, turning there first, the node's disc and
+    then the node in the heading it turns to."""
     vt = route.vehicle_type
     turns = (route.steps[0].turn if route.steps else route.final_turn) != 0.0
-    if turns:
-        turn = table.turn(vt, route.start)
-        if turn is not None:
-            return turn
-    heading = route.steps[0].edge.heading if route.steps else route.start_heading
+    heading = route.steps[0].edge.heading if route.steps else route.final_heading
+    turn = table.turn(vt, route.start) if turns else None
+    if turn is not None:
+        return [turn, _standing(table, vt, route.start, heading)]
     node = table.node(vt, route.start, heading)
     if node is None:  # a truck standing there, its heading as measured
         node = table.node(vt, route.start, route.start_heading, table.settings.rotation_threshold)
     if node is None:
         raise ValueError(f"a truck facing {math.degrees(route.start_heading):.0f}° on {route.start} cannot drive on")
-    return node
+    return [node]
 
 
 def make_plan(table: ResourceTable, site_map: SiteMap, truck: str, goal: str, revision: str, route: Route) -> Plan:
     vt = route.vehicle_type
     start = site_map.nodes[route.start]
-    sequence = [start_resource(table, route)]
-    ends = [1]
+    sequence = start_resources(table, route)
+    ends = [len(sequence)]
     legs: list[Leg] = []
     for k, step in enumerate(route.steps, start=1):
         parts = table.edge(vt, step.edge.id)
@@ -140,7 +153,7 @@ def make_plan(table: ResourceTable, site_map: SiteMap, truck: str, goal: str, re
             final = i == count - 1
             legs.append(Leg(step.edge, k, i, step.edge.end if final else f"{step.edge.id}~{i + 1}", x1, y1,
                             math.hypot(x1 - x0, y1 - y0), step.turn if i == 0 else 0.0))  # fmt: skip
-            sequence += [parts[i], _arrival(table, route, k)] if final else [parts[i]]
+            sequence += [parts[i], *_arrival(table, route, k)] if final else [parts[i]]
             ends.append(len(sequence))
     masks = [bits(sequence[(ends[k - 1] if k else 0) : ends[k]]) for k in range(len(ends))]
     remaining = [0] * len(masks)

@@ -1,13 +1,15 @@
 """The rule that keeps the fleet free of deadlocks: a grant is made only if, after it, the trucks can still all
-reach their destinations — shown by playing the future forward: each truck first drives to the end of what it
-holds, then, one after another, each drives on as far as what the others hold leaves free, until every one has
-arrived (a safe state) or none can move (not shown safe: the grant is refused and the truck waits where it is,
-which is always safe).
+reach their destinations — shown by a witness: a schedule of moves in which each truck first drives to the end of
+what it holds, then, one move after another, trucks drive on through what the others leave free, until every one
+has arrived. A state with a witness is safe; a grant without one is refused, and the truck waits where it is,
+which is always safe.
 
-Why that is enough: in a safe state the play found an order of moves; the first of them is a grant that leaves
-the rest of the play possible, so there is always a grant to make, and some truck always moves (no deadlock).
-As each truck arrives it stands on its destination for good, so a truck is let into its last step in the play
-only when no one still on the way needs that place (or when no other move is left).
+Why that is enough: the first move of a witness is a grant that leaves the rest of the witness valid, so in a safe
+state there is always a grant to make, and some truck always moves (no deadlock). The witness found for one grant
+is kept and checked again first at the next: trucks driving on and releasing behind them only make it easier, so
+the same witness keeps showing the state safe, and only a truck's new route needs a new one. A new witness is
+searched for by a greedy play (each truck in turn drives as far as it can; a truck whose arrival would bar another
+goes only when no one else can move), in a few orders.
 
 Trucks that cannot drive on at all — e-stopped, faulted, offline, idle — are fixed obstacles, and so is a truck
 whose way one of them bars (it waits for the obstacle, or is routed round it); they are not played, and what
@@ -19,14 +21,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+Move = tuple[str, str, int]
+"""A truck, its plan's revision, and the step (of its plan) it drives to."""
+
 
 @dataclass(frozen=True)
 class Mover:
-    """A truck with a route, as the play sees it, from the end of its grant on."""
+    """A truck with a route, as the safety check sees it, from the end of its grant on."""
 
     truck: str
+    revision: str
+    base: int
+    """The plan's step of ``steps[0]`` (the end of the grant)."""
     steps: tuple[int, ...]
-    """The resources of each step from its grant's end (index 0: where it stops if granted no further)."""
+    """The resources of each step from the grant's end (index 0: where it stops if granted no further)."""
     stands: tuple[int, ...]
     """Every resource in conflict with the truck stopped at the end of each of those steps (the last: standing on
     its destination)."""
@@ -40,12 +48,12 @@ class Mover:
 
 @dataclass(frozen=True)
 class Verdict:
-    order: tuple[str, ...]
-    """The order in which the trucks arrived in the play."""
+    witness: tuple[Move, ...]
+    """The moves that show the state safe (or as far as the search got)."""
     blocked: frozenset[str]
     """Trucks whose way is barred by a fixed obstacle (directly or through another barred truck)."""
     stuck: frozenset[str]
-    """Trucks that did not arrive in the play: the state is not shown safe."""
+    """Trucks that did not arrive: the state is not shown safe."""
 
     @property
     def safe(self) -> bool:
@@ -69,68 +77,114 @@ def blocked_by(movers: Sequence[Mover], fixed: int, holds: dict[str, int]) -> tu
     return free, frozenset(barred), fixed
 
 
-def check(movers: Sequence[Mover], fixed: int, holds: dict[str, int], hint: Sequence[str] = ()) -> Verdict:
-    """Play the movers forward around the fixed obstacles (``hint``: the order to try them in first; if that play
-    does not show the state safe, the movers' own order is tried too)."""
-    free, barred, fixed = blocked_by(movers, fixed, holds)
-    first = _play(free, fixed, hint)
-    if first.stuck and hint:
-        second = _play(free, fixed, ())
-        if not second.stuck:
-            first = second
-    return Verdict(first.order, barred, first.stuck)
+class _Play:
+    """Trucks at their stands, moved one move at a time."""
 
+    def __init__(self, movers: Sequence[Mover], fixed: int) -> None:
+        self.movers = list(movers)
+        self.index = {m.truck: i for i, m in enumerate(self.movers)}
+        self.fixed = fixed
+        self.at = [0] * len(self.movers)
+        self.block = [m.stands[0] for m in self.movers]
+        self.moves: list[Move] = []
+        # Whose way each truck's destination is in (computed once: the remaining routes do not change in a play).
+        self.bars = [
+            [j for j, o in enumerate(self.movers) if j != i and o.remaining & m.destination]
+            for i, m in enumerate(self.movers)
+        ]
 
-def _play(movers: Sequence[Mover], fixed: int, hint: Sequence[str]) -> Verdict:
-    """The play itself. In each round the trucks whose destination is in no one's way drive as far as they can;
-    only when none of them can move does one whose arrival would bar another drive on (it waits behind, rather
-    than stand in the way one step short of its destination)."""
-    rank = {truck: i for i, truck in enumerate(hint)}
-    play = sorted(movers, key=lambda m: rank.get(m.truck, len(rank)))
-    at = [0] * len(play)
-    block = [m.stands[0] for m in play]
-    arrived: list[str] = []
-    active = list(range(len(play)))
-    while active:
-        moved = False
-        waiting = []
-        for i in list(active):
-            if _in_anyones_way(play[i], play, active, i):
-                waiting.append(i)
-            elif _drive(i, play, at, block, fixed):
-                moved = True
-            if at[i] == len(play[i].steps) - 1:
-                active.remove(i)
-                arrived.append(play[i].truck)
-        if moved:
-            continue
-        for i in waiting:  # no one else could move: the first of those waiting goes, all the way it can
-            if _drive(i, play, at, block, fixed):
-                moved = True
-                if at[i] == len(play[i].steps) - 1:
-                    active.remove(i)
-                    arrived.append(play[i].truck)
+    def arrived(self, i: int) -> bool:
+        return self.at[i] == len(self.movers[i].steps) - 1
+
+    def others(self, i: int) -> int:
+        mask = self.fixed
+        for j, held in enumerate(self.block):
+            if j != i:
+                mask |= held
+        return mask
+
+    def drive(self, i: int, to: int | None = None, others: int | None = None) -> bool:
+        """Truck i drives on as far as is free (up to ``to``, its step index; ``others``: what the other trucks
+        hold, when the caller knows it); whether it got there (``to``) or moved at all (``None``)."""
+        m = self.movers[i]
+        others = self.others(i) if others is None else others
+        k, last = self.at[i], len(m.steps) - 1 if to is None else min(to, len(m.steps) - 1)
+        while k < last and not (m.steps[k + 1] & others):
+            k += 1
+        if k == self.at[i]:
+            return to is not None and k >= to
+        self.at[i], self.block[i] = k, m.stands[k]
+        self.moves.append((m.truck, m.revision, m.base + k))
+        return to is None or k >= to
+
+    def in_anyones_way(self, i: int) -> bool:
+        return any(not self.arrived(j) for j in self.bars[i])
+
+    def replay(self, witness: Sequence[Move]) -> bool:
+        """Make the witness's moves still to be made; False when one cannot be (the witness no longer holds)."""
+        for truck, revision, step in witness:
+            i = self.index.get(truck)
+            if i is None:
+                continue  # a truck that has arrived or left the play
+            m = self.movers[i]
+            if m.revision != revision:
+                return False
+            if step - m.base > self.at[i] and not self.drive(i, step - m.base):
+                return False
+        return True
+
+    def finish(self, order: Sequence[int]) -> frozenset[str]:
+        """The greedy play from here, trucks taken in ``order``; the trucks that did not arrive."""
+        active = [i for i in order if not self.arrived(i)]
+        while active:
+            moved, waiting = False, []
+            # What the others hold, for each truck in turn: the ones before it as they are now (they may have
+            # moved this round), the ones after it as at the round's start (they have not): O(n) a round.
+            after = [0] * (len(active) + 1)
+            for n in range(len(active) - 1, -1, -1):
+                after[n] = after[n + 1] | self.block[active[n]]
+            before = self.fixed
+            for j in range(len(self.movers)):
+                if j not in active:
+                    before |= self.block[j]
+            for n, i in enumerate(list(active)):
+                if self.in_anyones_way(i):
+                    waiting.append(i)
+                elif self.drive(i, others=before | after[n + 1]):
+                    moved = True
+                before |= self.block[i]
+            active = [i for i in active if not self.arrived(i)]
+            if moved:
+                continue
+            for i in waiting:  # no one else could move: the first of those waiting goes, all the way it can
+                if self.drive(i):
+                    moved = True
+                    break
+            active = [i for i in active if not self.arrived(i)]
+            if not moved:
                 break
-        if not moved:
-            break
-    return Verdict(tuple(arrived), frozenset(), frozenset(play[i].truck for i in active))
+        return frozenset(self.movers[i].truck for i in active)
 
 
-def _drive(i: int, play: Sequence[Mover], at: list[int], block: list[int], fixed: int) -> bool:
-    """Truck i drives on as far as what the others hold leaves free; whether it moved."""
-    m = play[i]
-    others = fixed
-    for j, held in enumerate(block):
-        if j != i:
-            others |= held
-    k, last = at[i], len(m.steps) - 1
-    while k < last and not (m.steps[k + 1] & others):
-        k += 1
-    if k == at[i]:
-        return False
-    at[i], block[i] = k, m.stands[k]
-    return True
-
-
-def _in_anyones_way(m: Mover, play: Sequence[Mover], active: Sequence[int], me: int) -> bool:
-    return any(play[j].remaining & m.destination for j in active if j != me)
+def check(movers: Sequence[Mover], fixed: int, holds: dict[str, int], witness: Sequence[Move] = ()) -> Verdict:
+    """Show the state safe: the kept ``witness`` first (then the greedy play for what it leaves), else a new
+    greedy play in a few orders (the trucks nearest their destinations first, then the movers' own order)."""
+    free, barred, fixed = blocked_by(movers, fixed, holds)
+    best: Verdict | None = None
+    orders: list[list[int]] = [
+        list(range(len(free))),
+        sorted(range(len(free)), key=lambda i: len(free[i].steps)),
+    ]
+    attempts: list[tuple[Sequence[Move], list[int]]] = [(witness, orders[0])] if witness else []
+    attempts += [((), order) for order in orders]
+    for kept, order in attempts:
+        play = _Play(free, fixed)
+        if kept and not play.replay(kept):
+            continue
+        stuck = play.finish(order)
+        verdict = Verdict(tuple(play.moves), barred, stuck)
+        if not stuck:
+            return verdict
+        if best is None or len(stuck) < len(best.stuck):
+            best = verdict
+    return best or Verdict((), barred, frozenset())

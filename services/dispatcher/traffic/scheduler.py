@@ -32,7 +32,7 @@ from services.common.site.routes import NoRoute, Route, Router
 from services.dispatcher.traffic.deadlock import find_cycle
 from services.dispatcher.traffic.fleet import Destination, Ledger, TruckTraffic, Wait, covered
 from services.dispatcher.traffic.plan import Plan, make_plan
-from services.dispatcher.traffic.safety import Mover, Verdict, check
+from services.dispatcher.traffic.safety import Move, Mover, Verdict, check
 
 POSE_FRESH = 1.0
 """s: an older pose releases nothing (the truck may have moved since)."""
@@ -40,6 +40,10 @@ NODE_RADIUS = 0.5
 """m: a truck this close to a node stands on it (a goal from there starts on the layout)."""
 RETRY = 0.5
 """s between tries of a waiting admission or re-route."""
+KEEP_CLEAR_AFTER = 2.0
+"""s a truck waits before the others keep clear of where it goes next (they do not stop there) ..."""
+PRIORITY_AFTER = 10.0
+"""... and before they no longer enter it at all, but for the trucks it waits for itself."""
 
 
 @dataclass(frozen=True)
@@ -79,9 +83,12 @@ class Traffic:
         self.settings: TrafficSettings = table.settings
         self.trucks: dict[str, TruckTraffic] = {}
         self.ledger = Ledger()
-        self.order: tuple[str, ...] = ()
+        self.witness: tuple[Move, ...] = ()
+        """The moves that last showed the state safe (checked again first)."""
         self._perf = clock
         self._revisions = 0
+        self._giving: tuple[str, ...] = ()
+        """The trucks the one being extended gives way to (set by ``tick``)."""
 
     # -- the fleet ---------------------------------------------------------------------------------------------------
     def add(self, truck: str, vehicle_type: str, corners: NDArray[np.float64]) -> None:
@@ -210,7 +217,9 @@ class Traffic:
         mine = plan.held(released, granted)
         if mine & self._others_holds(t.truck):
             near = tuple(o.truck for o in self.trucks.values() if o.truck != t.truck and mine & o.holds(self.table))
-            return self._pending(t, f"too close to {', '.join(near)} to start", now, near)
+            return self._pending(
+                t, f"too close to {', '.join(near)} to start", now, near, plan.span(0, min(1, plan.last))
+            )
         before = self._verdict()
         candidate = mover(t.truck, plan, released, granted)
         after = self._verdict({t.truck: (candidate, self.table.conflict_mask(mine))}, exclude_fixed=t.truck)
@@ -222,18 +231,19 @@ class Traffic:
                     self.ledger.count("routed_around")
                     return retry
             obstacles = self._obstacles(candidate.remaining, t.truck)
-            return self._pending(t, self._blocked_reason(obstacles), now, obstacles)
+            need = plan.span(0, min(1, plan.last))
+            return self._pending(t, self._blocked_reason(obstacles), now, obstacles, need)
         if not self._acceptable(after, before, t.truck):
             in_way = tuple(m for m in after.stuck if m != t.truck)
             text = f"waiting for {', '.join(in_way)} to pass first" if in_way else "waiting for the way to clear"
-            return self._pending(t, text, now, in_way)
+            return self._pending(t, text, now, in_way, plan.span(0, min(1, plan.last)))
         t.plan, t.granted, t.released, t.pending, t.wait = plan, granted, released, None, None
         t.holds_cache = None
-        self.order = after.order
+        self.witness = after.witness
         return Answer(True, f"route of {len(plan.route.steps)} edges, {plan.route.time:.0f} s")
 
-    def _pending(self, t: TruckTraffic, reason: str, now: float, trucks: tuple[str, ...] = ()) -> Answer:
-        self._set_wait(t, reason, trucks, t.pending.node if t.pending else "", now)
+    def _pending(self, t: TruckTraffic, reason: str, now: float, trucks: tuple[str, ...], need: int) -> Answer:
+        self._set_wait(t, reason, trucks, t.pending.node if t.pending else "", now, need)
         return Answer(True, reason, pending=True)
 
     def _obstacles(self, remaining: int, truck: str) -> tuple[str, ...]:
@@ -278,7 +288,7 @@ class Traffic:
         pairs = [p for p in self._movers() if not override or p[0].truck not in override]
         pairs += list((override or {}).values())
         holds = {m.truck: held for m, held in pairs}
-        return check([m for m, _ in pairs], self._fixed(exclude=exclude_fixed), holds, self.order)
+        return check([m for m, _ in pairs], self._fixed(exclude=exclude_fixed), holds, self.witness)
 
     @staticmethod
     def _acceptable(after: Verdict, before: Verdict, truck: str) -> bool:
@@ -299,7 +309,7 @@ class Traffic:
             if t.plan is not None and self._release(t, now):
                 changed.append(t.truck)
         before = self._verdict()
-        self.order = before.order
+        self.witness = before.witness
         for t in sorted(self.trucks.values(), key=lambda x: x.pending_since):
             if t.pending is not None and now >= t.reroute_at:
                 t.reroute_at = now + RETRY
@@ -311,10 +321,26 @@ class Traffic:
                     t.pending = None
         # The longest waiting first: when the way frees, it goes to whoever has waited for it longest (a truck
         # backing out of a dock is not kept waiting by the stream passing it).
-        for t in sorted(self.trucks.values(), key=lambda x: x.wait.since if x.wait is not None else now + 1):
-            if t.plan is not None and t.frozen is None and t.granted < t.plan.last and self._extend(t, now):
-                changed.append(t.truck)
         verdict = self._verdict()
+        waiters = self._waiters(now)
+        for t in sorted(self.trucks.values(), key=lambda x: x.wait.since if x.wait is not None else now + 1):
+            if t.plan is None or t.frozen is not None or t.granted >= t.plan.last:
+                continue
+            keep_clear, give_way = 0, 0
+            giving: list[str] = []
+            mine = t.wait.since if t.wait is not None else now + 1
+            for since, need, exempt, name in waiters:
+                if name == t.truck or t.truck in exempt or since >= mine:
+                    continue
+                keep_clear |= need
+                if now - since >= PRIORITY_AFTER:
+                    give_way |= need
+                    giving.append(name)
+            self._giving = tuple(giving)
+            after = self._extend(t, now, verdict, keep_clear, self.table.conflict_mask(give_way) if give_way else 0)
+            if after is not None:
+                verdict = after
+                changed.append(t.truck)
         for truck in verdict.blocked:
             t = self.trucks[truck]
             if now >= t.reroute_at and t.plan is not None:
@@ -345,34 +371,71 @@ class Traffic:
             mask |= 1 << index
         return covered(self.table, t.body, mask)
 
-    def _extend(self, t: TruckTraffic, now: float) -> bool:
+    def _waiters(self, now: float) -> list[tuple[float, int, frozenset[str], str]]:
+        """The trucks that have waited a while, oldest first: since when, what they need next, and every truck
+        they wait for (directly or through another: those may go first, or the wait would never end)."""
+        waits = {t.truck: t.wait for t in self.trucks.values() if t.wait is not None}
+        out = []
+        for name, wait in waits.items():
+            if now - wait.since < KEEP_CLEAR_AFTER or not wait.next:
+                continue
+            exempt: set[str] = set()
+            todo = list(wait.trucks)
+            while todo:
+                other = todo.pop()
+                if other not in exempt and other != name:
+                    exempt.add(other)
+                    todo += list(waits[other].trucks) if other in waits else []
+            out.append((wait.since, wait.next, frozenset(exempt), name))
+        return sorted(out)
+
+    def _extend(self, t: TruckTraffic, now: float, before: Verdict, keep_clear: int, give_way: int) -> Verdict | None:
+        """Grant ``t`` further ahead if the rules allow; the verdict of the state after it, or ``None``."""
         plan = t.plan
         assert plan is not None
-        where = t.progress()
-        want = where + self.settings.lookahead + self._braking(t)
+        want = t.progress() + self.settings.lookahead + self._braking(t)
         if plan.length_to(t.granted) >= want:
-            return False  # granted far enough ahead already
+            return None  # granted far enough ahead already
         target = t.granted + 1
-        while target < plan.last and plan.length_to(target) < want:
+        while target < plan.last and plan.length_to(target) < want + (self.settings.lookahead if keep_clear else 0):
             target += 1
         others = self._others_holds(t.truck)
         step = t.granted + 1
         while step <= target and not plan.steps[step] & others:
             step += 1
         free_to = step - 1
+        # Give way to a truck that has waited long: not into what it needs next.
+        yielding = free_to
+        for k in range(t.granted + 1, free_to + 1):
+            if plan.steps[k] & give_way:
+                yielding = k - 1
+                break
+        if yielding <= t.granted < free_to:
+            to = tuple(n for n in self._giving if plan.steps[t.granted + 1] & self._need_of(n)) or self._giving
+            self._set_wait(t, f"waiting at {plan.node(t.granted)}: giving way to {', '.join(to)}",
+                           to, plan.node(t.granted + 1), now, plan.steps[t.granted + 1])  # fmt: skip
+            return None
+        free_to = yielding
+        # Keep clear: not to stop where a truck already waiting needs to go next (it drives through, or waits
+        # short of there).
+        while free_to > t.granted and free_to < plan.last and plan.stands[free_to] & keep_clear:
+            free_to -= 1
         if free_to <= t.granted:
-            self._wait_exclusive(t, plan, step, others, now)
-            return False
+            if step <= target:
+                self._wait_exclusive(t, plan, step, others, now)
+            else:
+                self._set_wait(t, f"waiting at {plan.node(t.granted)}: keeping clear for a truck waiting longer",
+                               (), plan.node(t.granted + 1), now, plan.steps[t.granted + 1])  # fmt: skip
+            return None
         started = self._perf()
-        before = self._verdict()
-        for g in range(free_to, t.granted, -1):
+        for g in dict.fromkeys((free_to, t.granted + 1)):  # as far as is free, else one step
             candidate = (mover(t.truck, plan, t.released, g), self.table.conflict_mask(plan.held(t.released, g)))
             after = self._verdict({t.truck: candidate})
             if self._acceptable(after, before, t.truck) or (t.truck in before.stuck and not after.stuck):
                 self.ledger.decisions.append(self._perf() - started)
                 t.granted, t.holds_cache, t.wait = g, None, None
-                self.order = after.order
-                return True
+                self.witness = after.witness
+                return after
         self.ledger.decisions.append(self._perf() - started)
         needing = [
             m.truck
@@ -382,8 +445,12 @@ class Traffic:
         reason = f"waiting at {plan.node(t.granted)}: " + (
             f"{', '.join(needing)} must pass first" if needing else "the way ahead must clear first"
         )
-        self._set_wait(t, reason, tuple(needing), plan.node(t.granted + 1), now)
-        return False
+        self._set_wait(t, reason, tuple(needing), plan.node(t.granted + 1), now, plan.steps[t.granted + 1])
+        return None
+
+    def _need_of(self, truck: str) -> int:
+        wait = self.trucks[truck].wait
+        return self.table.conflict_mask(wait.next) if wait is not None else 0
 
     def _braking(self, t: TruckTraffic) -> float:
         profile_speed = self.routers[t.vehicle_type].motion.v_max
@@ -393,12 +460,13 @@ class Traffic:
         mine = plan.steps[step]
         holders = tuple(o.truck for o in self.trucks.values() if o.truck != t.truck and mine & o.holds(self.table))
         node = plan.node(step)
-        self._set_wait(t, f"waiting for {', '.join(holders) or 'another truck'} at {node}", holders, node, now)
+        reason = f"waiting for {', '.join(holders) or 'another truck'} at {node}"
+        self._set_wait(t, reason, holders, node, now, plan.steps[step])
 
     @staticmethod
-    def _set_wait(t: TruckTraffic, reason: str, trucks: tuple[str, ...], node: str, now: float) -> None:
-        since = t.wait.since if t.wait is not None and t.wait.trucks == trucks else now
-        t.wait = Wait(reason, trucks, node, since)
+    def _set_wait(t: TruckTraffic, reason: str, trucks: tuple[str, ...], node: str, now: float, need: int) -> None:
+        since = t.wait.since if t.wait is not None else now
+        t.wait = Wait(reason, trucks, node, since, need)
 
     def _reroute(self, t: TruckTraffic, now: float) -> list[Event]:
         """Route a barred truck around the fixed obstacles, keeping what it was granted."""
@@ -449,14 +517,15 @@ class Traffic:
         self.ledger.count("deadlocks")
         for truck in cycle:
             t = self.trucks[truck]
-            if t.plan is None:
+            if t.plan is None and t.pending is None:
                 continue
             avoid = 0
             for other in cycle:
                 if other != truck:
                     avoid |= self.trucks[other].holds(self.table)
             saved = (t.plan, t.pending)
-            t.pending = Destination(t.plan.route.end, goal=t.plan.goal)
+            if t.plan is not None:
+                t.pending = Destination(t.plan.route.end, goal=t.plan.goal)
             answer = self._admit(t, now, avoid=avoid)
             if answer.accepted and not answer.pending:
                 self.ledger.count("deadlocks_resolved")
@@ -490,4 +559,5 @@ class Traffic:
 
 def mover(truck: str, plan: Plan, released: int, granted: int) -> Mover:
     """A truck as the safety play sees it: from the end of its grant on."""
-    return Mover(truck, plan.steps[granted:], plan.stands[granted:], plan.remaining[plan.step_of(released)])
+    return Mover(truck, plan.revision, granted, plan.steps[granted:], plan.stands[granted:],
+                 plan.remaining[plan.step_of(released)])  # fmt: skip
