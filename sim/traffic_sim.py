@@ -15,8 +15,10 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from schemas.vehicle import PAPER_TRUCK, VehicleProfile
 from services.common.site.geometry import outline
@@ -31,7 +33,7 @@ from services.controller.route_goal import RouteRun, path_of, route_sample
 from services.dispatcher.traffic.fleet import Destination
 from services.dispatcher.traffic.grants import grant_message
 from services.dispatcher.traffic.plan import make_plan
-from services.dispatcher.traffic.scheduler import Traffic
+from services.dispatcher.traffic.scheduler import POSE_FRESH, Traffic
 from sim.bodies import Bodies
 from sim.motors import MotorLimits, MotorState, motors_step
 from sim.plant import kinematics_step
@@ -42,6 +44,18 @@ BUMPER_HOLD = 5.0
 """s a truck that touched something stands before it may move again."""
 MOVED = 0.05
 """m a truck must move for it to count as moving (the deadlock check)."""
+PARK_AFTER = 5.0
+"""s a truck stands with no task it may take before it goes to park."""
+
+
+@dataclass(frozen=True)
+class Incident:
+    """Something that happens to one truck at ``at`` s: ``estop`` (it stands, and says so), ``wifi`` (its link
+    drops: it drives on what it was granted, and the dispatcher no longer sees it)."""
+
+    truck: str
+    at: float
+    kind: Literal["estop", "wifi"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +75,11 @@ class FloorConfig:
     stuck_after: float = 60.0
     window: int = 0
     """Tasks a free truck may choose from (0: twice the fleet)."""
+    script: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    """Per truck, the nodes or stations to go to in turn (instead of the random stream; the tests' hard cases)."""
+    incidents: tuple[Incident, ...] = ()
+    trace: float = 0.0
+    """s between the poses kept in the result's ``trace`` (0: none kept)."""
 
 
 @dataclass
@@ -75,6 +94,10 @@ class FloorResult:
     decisions: list[float] = field(default_factory=list)
     counters: dict[str, int] = field(default_factory=dict)
     task_times: list[float] = field(default_factory=list)
+    trace: list[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=list)
+    """(time, poses, speeds) every ``trace`` s."""
+    arrivals: list[tuple[float, str, str]] = field(default_factory=list)
+    """(time, truck, node) of every goal reached."""
     wall_time: float = 0.0
 
     @property
@@ -93,10 +116,15 @@ class _Truck:
     dwell_until: float | None = None
     held_delta: float = 0.0
     bumper_until: float = -math.inf
-    field: bool = False
+    in_field: bool = False
     moved_at: float = 0.0
     moved_from: tuple[float, float] = (0.0, 0.0)
     stuck: bool = False
+    idle_since: float = 0.0
+    node: str = ""
+    """The node its goal is on."""
+    script: list[str] = field(default_factory=list)
+    incident: str = ""
 
 
 class FloorSim:
@@ -112,7 +140,7 @@ class FloorSim:
         names = [f"forklift-{i + 1}" for i in range(config.trucks)]
         starts = start_nodes(self.table, self.map, names, site.file.start_nodes or self._docks(names))
         corners = outline(config.profile)
-        self.trucks = [_Truck(n) for n in names]
+        self.trucks = [_Truck(n, script=list(config.script.get(n, ()))) for n in names]
         poses = []
         for name in names:
             node = self.map.nodes[starts[name]]
@@ -140,17 +168,23 @@ class FloorSim:
         return dict(zip(names, places, strict=False))
 
     # -- tasks -----------------------------------------------------------------------------------------------------
-    def _refill(self) -> None:
-        window = self.config.window or 2 * self.config.trucks
-        while len(self.queue) < window:
+    def _refill(self, size: int) -> None:
+        while len(self.queue) < size:
             self._tasks += 1
             station = self.stations[int(self._stream_rng.integers(len(self.stations)))]
             self.queue.append((f"task-{self._tasks}", station))
 
     def _dispatch(self, truck: _Truck, i: int, now: float) -> None:
-        self._refill()
-        x, y, th = self.pose[i]
+        if self.config.script:
+            self._scripted(truck, now)
+            return
+        window = self.config.window or 2 * self.config.trucks
+        self._refill(window)
         here = self.traffic.locate(truck.name)
+        # The stream's tasks in order; past the window when none of it can be taken (its stations all busy), up
+        # to ten times as far, so that busy stations do not hold up the others' tasks.
+        if self.config.traffic and not any(self._takeable(station, here) for _, station in list(self.queue)[:window]):
+            self._refill(10 * window)
         for task in list(self.queue):
             task_id, station = task
             node = self.map.stations[station][0]
@@ -165,11 +199,45 @@ class FloorSim:
             self.queue.remove(task)
             n = self.map.nodes[node]
             heading = n.theta if n.theta is not None else 0.0
-            truck.task, truck.started, truck.inside_since = task_id, now, None
+            truck.task, truck.started, truck.inside_since, truck.node = task_id, now, None, node
             truck.goal = Goal2D(n.x, n.y, heading, self.config.tolerance)
             truck.run = truck.run if not self.config.traffic else RouteRun()
             return
-        _ = (x, y, th)
+        if self.config.traffic and now - truck.idle_since >= PARK_AFTER and here is not None:
+            self._park(truck, here[0], now)
+
+    def _scripted(self, truck: _Truck, now: float) -> None:
+        if not truck.script:
+            return
+        target = truck.script[0]
+        node = self.map.stations[target][0] if target in self.map.stations else target
+        if not self.traffic.request(truck.name, Destination(node, goal=f"{truck.name}-{target}"), now).accepted:
+            return
+        truck.script.pop(0)
+        n = self.map.nodes[node]
+        truck.task, truck.started, truck.inside_since, truck.node = f"{truck.name}-{target}", now, None, node
+        truck.goal = Goal2D(n.x, n.y, n.theta or 0.0, self.config.tolerance)
+        truck.run = RouteRun()
+
+    def _park(self, truck: _Truck, here: str, now: float) -> None:
+        """A truck with nothing it may do goes to a free parking place (as a fleet manager sends it), so that it
+        stands on no station another task needs."""
+        if here in self.map.parking:
+            return
+        place = self.traffic.free_parking(truck.name)
+        if (
+            place is None
+            or not self.traffic.request(truck.name, Destination(place, goal=f"park-{truck.name}"), now).accepted
+        ):
+            return
+        node = self.map.nodes[place]
+        truck.task, truck.started, truck.inside_since, truck.node = f"move-{truck.name}", now, None, place
+        truck.goal = Goal2D(node.x, node.y, node.theta or 0.0, self.config.tolerance)
+        truck.run = RouteRun()
+
+    def _takeable(self, station: str, here: tuple[str, float] | None) -> bool:
+        node = self.map.stations[station][0]
+        return (here is None or here[0] != node) and self.traffic.reserved_by(node, self.map.vehicle_type) is None
 
     def _ghost_route(self, truck: _Truck, node: str, task_id: str, i: int) -> bool:
         located = self.traffic.locate(truck.name)
@@ -209,7 +277,7 @@ class FloorSim:
                 v_cmd[i], d_cmd[i] = self._control(t, i, measured[i], now)
             self._bodies(now, v_cmd)
             for i, t in enumerate(self.trucks):
-                if t.field or now < t.bumper_until:
+                if t.in_field or now < t.bumper_until or t.incident == "estop":
                     v_cmd[i] = 0.0
             for _ in range(substeps):
                 self.motor = motors_step(self.motor, v_cmd, d_cmd, self.limits)
@@ -224,6 +292,8 @@ class FloorSim:
                 )
                 self.pose = np.column_stack([x, y, th])
             self._unmoved(now)
+            if cfg.trace and k % max(1, round(cfg.trace / cfg.control_period)) == 0:
+                self.result.trace.append((now, self.pose.copy(), np.asarray(self.motor.v).copy()))
         res = self.result
         res.decisions = list(self.traffic.ledger.decisions)
         res.counters = dict(self.traffic.ledger.counters)
@@ -231,9 +301,17 @@ class FloorSim:
         return res
 
     def _traffic(self, measured: np.ndarray, now: float) -> None:
+        for incident in self.config.incidents:
+            if incident.at <= now:
+                next(t for t in self.trucks if t.name == incident.truck).incident = incident.kind
         for i, t in enumerate(self.trucks):
+            if t.incident == "wifi":
+                if now - self.traffic.trucks[t.name].pose_time > POSE_FRESH:
+                    self.traffic.freeze(t.name, "offline")
+                continue  # the dispatcher no longer hears from it
             self.traffic.observe(t.name, float(measured[i, 0]), float(measured[i, 1]), float(measured[i, 2]), now)
-            self.traffic.freeze(t.name, "bumper" if now < t.bumper_until else None)
+            frozen = "e-stopped" if t.incident == "estop" else "bumper" if now < t.bumper_until else None
+            self.traffic.freeze(t.name, frozen)
         tick = self.traffic.tick(now)
         for name in tick.changed:
             self._send_grant(name)
@@ -241,7 +319,7 @@ class FloorSim:
             truck = next(t for t in self.trucks if t.name == name)
             if truck.task is None and self.traffic.request(name, destination, now).accepted:
                 node = self.map.nodes[destination.node]
-                truck.task, truck.started = f"move-{name}", now
+                truck.task, truck.started, truck.node = f"move-{name}", now, destination.node
                 truck.goal = Goal2D(node.x, node.y, node.theta or 0.0, self.config.tolerance)
                 truck.run = RouteRun()
         for t in self.trucks:
@@ -251,7 +329,7 @@ class FloorSim:
     def _send_grant(self, name: str) -> None:
         state = self.traffic.trucks[name]
         truck = next(t for t in self.trucks if t.name == name)
-        if state.plan is None or truck.run is None:
+        if state.plan is None or truck.run is None or truck.incident == "wifi":
             return
         message = grant_message(name, state.plan, state.granted, "", self.motion, 0)
         refused = truck.run.grant(state.plan.revision, path_of(message), state.granted)
@@ -265,6 +343,7 @@ class FloorSim:
                 if not (t.task or "").startswith("move-"):
                     self.result.tasks += 1
                 t.task = t.goal = t.run = None
+                t.idle_since = now
             return 0.0, t.held_delta
         if t.task is None:
             self._dispatch(t, i, now)
@@ -284,6 +363,7 @@ class FloorSim:
             t.inside_since = (t.inside_since if t.inside_since is not None else now) if inside else None
             if t.inside_since is not None and now - t.inside_since >= SUCCESS_DWELL:
                 self.result.task_times.append(now - t.started)
+                self.result.arrivals.append((now, t.name, t.node))
                 if self.config.traffic:
                     self.traffic.finished(t.name)
                 t.dwell_until = now + (self.config.dwell if not (t.task or "").startswith("move-") else 0.0)
@@ -307,15 +387,17 @@ class FloorSim:
                 other = next((c.second for c in report.contacts if c.first == t.name), "")
                 res.collisions.append((now, t.name, other))
                 t.bumper_until = now + BUMPER_HOLD
-            was = t.field
-            t.field = report.fields[i] is not None
-            if t.field and not was:
+            was = t.in_field
+            t.in_field = report.fields[i] is not None
+            if t.in_field and not was:
                 res.field_stops += 1
 
     def _unmoved(self, now: float) -> None:
         for i, t in enumerate(self.trucks):
             x, y = float(self.pose[i, 0]), float(self.pose[i, 1])
-            busy = t.task is not None and t.dwell_until is None
+            wait = self.traffic.trucks[t.name].wait
+            behind_stopped = wait is not None and any(self.traffic.trucks[o].frozen for o in wait.trucks)
+            busy = t.task is not None and t.dwell_until is None and not t.incident and not behind_stopped
             if not busy or math.hypot(x - t.moved_from[0], y - t.moved_from[1]) > MOVED:
                 t.moved_from, t.moved_at, t.stuck = (x, y), now, False
                 continue

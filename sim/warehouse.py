@@ -98,7 +98,9 @@ def parking_xs() -> list[float]:
 
 
 @dataclass
-class _Builder:
+class LayoutBuilder:
+    """Nodes, edges and stations of one vehicle type, written out as LIF."""
+
     nodes: dict[str, dict[str, Any]] = field(default_factory=dict)
     edges: list[dict[str, Any]] = field(default_factory=list)
     stations: list[dict[str, Any]] = field(default_factory=list)
@@ -166,8 +168,8 @@ class _Builder:
             )
 
 
-def _build() -> _Builder:
-    b = _Builder()
+def _build() -> LayoutBuilder:
+    b = LayoutBuilder()
     xs, ys = lanes(), station_ys()
     letters = "ABCDEF"
     # The main aisle: eastbound (parking spurs off it) and westbound, with a node where each aisle meets it.
@@ -246,29 +248,40 @@ def keep_outs() -> list[dict[str, Any]]:
     return areas
 
 
-def lif(timestamp: str = "2026-12-22T00:00:00.00Z") -> dict[str, Any]:
-    """The layout, as a LIF 1.0 file."""
-    b = _build()
+def lif_document(
+    b: LayoutBuilder, layout_id: str, name: str, description: str, project: str, timestamp: str
+) -> dict[str, Any]:
+    """A LIF 1.0 file of one layout."""
     return {
         "metaInformation": {
-            "projectIdentification": "forkfleet reference warehouse",
+            "projectIdentification": project,
             "creator": "forkfleet",
             "exportTimestamp": timestamp,
             "lifVersion": "1.0.0",
         },
         "layouts": [
             {
-                "layoutId": "warehouse",
-                "layoutName": "reference warehouse, ground floor",
+                "layoutId": layout_id,
+                "layoutName": name,
                 "layoutVersion": "2",
-                "layoutDescription": f"50 m x 30 m: {AISLES} one-way aisles, a two-way main aisle, a single-lane "
-                f"corridor with a passing place, {len(b.stations)} stations, {len(parking_xs())} parking places",
+                "layoutDescription": description,
                 "nodes": list(b.nodes.values()),
                 "edges": b.edges,
                 "stations": b.stations,
             }
         ],
     }
+
+
+def lif(timestamp: str = "2026-12-22T00:00:00.00Z") -> dict[str, Any]:
+    """The layout, as a LIF 1.0 file."""
+    b = _build()
+    description = (
+        f"50 m x 30 m: {AISLES} one-way aisles, a two-way main aisle, a single-lane corridor with a passing place, "
+        f"{len(b.stations)} stations, {len(parking_xs())} parking places"
+    )
+    return lif_document(b, "warehouse", "reference warehouse, ground floor", description,
+                        "forkfleet reference warehouse", timestamp)  # fmt: skip
 
 
 def site(layout_file: str = "warehouse.lif.json", vehicles: int = 4) -> dict[str, Any]:

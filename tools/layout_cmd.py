@@ -24,6 +24,7 @@ from schemas.vehicle import VehicleProfile
 from services.common.profile import ProfileError, add_profile_argument, load_profile
 from services.common.site.check import check_site
 from services.common.site.layout import LayoutError, Site, load_layout
+from services.common.site.resources import site_starts
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -56,19 +57,6 @@ def profiles_of(site: Site, fallback: str) -> dict[str, VehicleProfile]:
     return out
 
 
-def starts_of(site: Site, profiles: dict[str, VehicleProfile]) -> dict[str, str]:
-    """The trucks' start nodes: the site's, and for the rest the nodes ``forkfleet up`` would choose."""
-    names = site.file.names()
-    if not names:
-        return dict(site.file.start_nodes)
-    from services.common.site.resources import ResourceTable, start_nodes
-
-    vehicle_type = next(iter(profiles))
-    site_map = site.map_for(vehicle_type)
-    table = ResourceTable({vehicle_type: site_map}, {vehicle_type: profiles[vehicle_type]}, site.traffic)
-    return start_nodes(table, site_map, names, site.file.start_nodes)
-
-
 def run(args: argparse.Namespace) -> int:
     if args.command == "reference":
         return write_reference(args.out, args.vehicles)
@@ -85,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {args.out}")
         return 0
     try:
-        starts = starts_of(site, profiles)
+        starts = site_starts(site, profiles)
         problems = check_site(site, profiles, starts)
     except (LayoutError, ValueError) as error:
         print(f"forkfleet layout: {error}", file=sys.stderr)

@@ -10,6 +10,7 @@ from typing import Any
 from schemas.vehicle import VehicleProfile
 from services.common.site.geometry import outline, placed
 from services.common.site.layout import Site, SiteMap
+from services.common.site.resources import site_starts
 
 KEEP_OUT_COLOURS = {"rack": "#b9a27a", "wall": "#555555", "column": "#333333"}
 
@@ -83,10 +84,8 @@ def draw_site(site: Site, profiles: dict[str, VehicleProfile], out: Path) -> Non
     site_map = site.map_for(vehicle_type)
     fig, ax = plt.subplots(figsize=(14, 9))
     draw_layout(ax, site_map)
-    from tools.layout_cmd import starts_of
-
     try:
-        starts = starts_of(site, profiles)
+        starts = site_starts(site, profiles)
     except ValueError:
         starts = {}
     for truck, node in starts.items():

@@ -74,8 +74,11 @@ def route_sample(
             phase = "overrun" if cmd.overrun else "waiting" if cmd.waiting else "route"
             return RouteSample(cmd.v, cmd.delta, phase)
         run.arrival = controller(params.controller).initial_state(())
+    # The route's last node in the heading the route arrives in (its grant says both): the goal gives the tolerance.
+    x, y = run.path.points[-1] if run.path.n else (goal.x, goal.y)
+    target = Goal2D(x, y, run.path.final_heading if run.path.n else goal.theta, goal.tolerance)
     law = controller(params.controller)
-    run.arrival, command = law.step(run.arrival, pose, goal, params, dt, odometry)
+    run.arrival, command = law.step(run.arrival, pose, target, params, dt, odometry)
     return RouteSample(float(command.v), float(command.delta), "arrival", command)
 
 

@@ -174,6 +174,9 @@ def check_headings(site_map: SiteMap, router: Router) -> list[Problem]:
 def check_reach(site_map: SiteMap, router: Router, starts: list[str]) -> list[Problem]:
     """Nodes no truck can reach from where the trucks start, and nodes a truck can reach but never leave."""
     graph = router.graph
+    if not starts:  # no fleet named: the trucks could start anywhere on the layout's main connected part
+        lanes = nx.DiGraph([(e.start, e.end) for e in site_map.edges.values()])
+        starts = sorted(max(nx.strongly_connected_components(lanes), key=len)) if lanes else []
     if not starts:
         return []
     reached: set[str] = set()

@@ -35,7 +35,7 @@ from schemas.site import TrafficSettings
 from schemas.vehicle import VehicleProfile
 from services.common.pivot import MAX_TURN, pivot_poses, turn_start, turning_radius
 from services.common.site.geometry import footprint, grown, outline, placed, swept_straight
-from services.common.site.layout import SiteMap
+from services.common.site.layout import Site, SiteMap
 from services.common.site.routes import turn_angle
 
 Kind = Literal["node", "edge", "turn"]
@@ -275,10 +275,11 @@ def start_nodes(table: ResourceTable, site_map: SiteMap, trucks: list[str], give
         turn = table.turn(vt, node)
         return standing(table, vt, node) | (1 << turn if turn is not None else 0)
 
-    chosen = dict(given)
+    chosen = dict(given)  # a given node not on the layout is the layout check's to report
     taken = 0
     for node in chosen.values():
-        taken |= table.conflict_mask(footprint_of(node))
+        if node in site_map.nodes:
+            taken |= table.conflict_mask(footprint_of(node))
     candidates = [*site_map.parking, *(n for n in site_map.nodes if n not in site_map.parking)]
     for truck in trucks:
         if truck in chosen:
@@ -293,3 +294,14 @@ def start_nodes(table: ResourceTable, site_map: SiteMap, trucks: list[str], give
         else:
             raise ValueError(f"the layout has no free start node left for {truck} ({len(chosen)} trucks placed)")
     return chosen
+
+
+def site_starts(site: Site, profiles: Mapping[str, VehicleProfile]) -> dict[str, str]:
+    """The trucks' start nodes: the site file's, and for the rest the nodes ``forkfleet up`` chooses."""
+    names = site.file.names()
+    if not names:
+        return dict(site.file.start_nodes)
+    vehicle_type = next(iter(profiles))
+    site_map = site.map_for(vehicle_type)
+    table = ResourceTable({vehicle_type: site_map}, {vehicle_type: profiles[vehicle_type]}, site.traffic)
+    return start_nodes(table, site_map, names, site.file.start_nodes)

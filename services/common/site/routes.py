@@ -170,9 +170,11 @@ class Router:
         goal: str,
         goal_heading: float | None = None,
         avoid: Callable[[MapEdge], bool] | None = None,
+        penalty: Callable[[MapEdge], float] | None = None,
     ) -> Route:
         """The quickest route from ``start`` (standing in ``heading``) to ``goal``, arriving in ``goal_heading``
-        (``None``: the node's own heading from the layout, else any). ``avoid(edge)`` rules edges out.
+        (``None``: the node's own heading from the layout, else any). ``avoid(edge)`` rules edges out;
+        ``penalty(edge)`` s are added to an edge's time (to keep out of others' way where there is another).
         ``NoRoute`` says why there is none."""
         for node, what in ((start, "start"), (goal, "goal")):
             if node not in self.map.nodes:
@@ -184,19 +186,20 @@ class Router:
         def weight(u: Vertex, v: Vertex, data: dict[str, Any]) -> float | None:
             if v[0] == "edge" and avoid is not None and avoid(self.map.edges[v[1]]):
                 return None
+            extra = penalty(self.map.edges[v[1]]) if penalty is not None and v[0] == "edge" else 0.0
             if u[0] == "at":
                 if u[1] != start:
                     return None
                 edge = self.map.edges[v[1]]
                 turn = self._start_turn(heading, edge)
-                return None if turn is None else self.motion.drive_time(edge) + self._turn_cost(turn)
+                return None if turn is None else self.motion.drive_time(edge) + self._turn_cost(turn) + extra
             if v[0] == "end":
                 if v[1] != goal:
                     return None
                 final = self.final_turn(self.map.edges[u[1]], wanted)
                 return None if final is None else self._turn_cost(final)
             cost: float = data["cost"]
-            return cost
+            return cost + extra
 
         try:
             cost, path = nx.single_source_dijkstra(self.graph, ("at", start), ("end", goal), weight=weight)

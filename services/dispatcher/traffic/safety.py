@@ -168,12 +168,14 @@ class _Play:
 
 def check(movers: Sequence[Mover], fixed: int, holds: dict[str, int], witness: Sequence[Move] = ()) -> Verdict:
     """Show the state safe: the kept ``witness`` first (then the greedy play for what it leaves), else a new
-    greedy play in a few orders (the trucks nearest their destinations first, then the movers' own order)."""
+    greedy play in a few orders (the movers' own order, the trucks nearest their destinations first, the farthest
+    first: the one with a detour clears the way of the one without)."""
     free, barred, fixed = blocked_by(movers, fixed, holds)
     best: Verdict | None = None
     orders: list[list[int]] = [
         list(range(len(free))),
         sorted(range(len(free)), key=lambda i: len(free[i].steps)),
+        sorted(range(len(free)), key=lambda i: -len(free[i].steps)),
     ]
     attempts: list[tuple[Sequence[Move], list[int]]] = [(witness, orders[0])] if witness else []
     attempts += [((), order) for order in orders]

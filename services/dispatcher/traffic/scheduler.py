@@ -44,6 +44,8 @@ KEEP_CLEAR_AFTER = 2.0
 """s a truck waits before the others keep clear of where it goes next (they do not stop there) ..."""
 PRIORITY_AFTER = 10.0
 """... and before they no longer enter it at all, but for the trucks it waits for itself."""
+JOINT_DETOUR = 60.0
+"""s added for each part of an edge in the others' way when trucks waiting for each other are routed together."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,7 @@ class Traffic:
         """The moves that last showed the state safe (checked again first)."""
         self._perf = clock
         self._revisions = 0
+        self._joint_at = 0.0
         self._giving: tuple[str, ...] = ()
         """The trucks the one being extended gives way to (set by ``tick``)."""
 
@@ -126,8 +129,9 @@ class Traffic:
         if destination.node not in site_map.nodes:
             return Answer(False, f"node {destination.node!r} is not on the layout")
         owner = self.reserved_by(destination.node, t.vehicle_type, exclude=truck)
-        if owner is not None:
+        if owner is not None and owner.startswith("reserved"):
             return Answer(False, f"{destination.node} is {owner}")
+        # Occupied by a truck standing there: admitted to wait for it to leave (it is sent off if idle).
         if t.plan is None and self.locate(truck) is None:
             return Answer(False, f"{truck} is not on the layout (more than {NODE_RADIUS} m from any node)")
         t.pending, t.pending_since, t.wait = destination, now, None
@@ -246,6 +250,86 @@ class Traffic:
         self._set_wait(t, reason, trucks, t.pending.node if t.pending else "", now, need)
         return Answer(True, reason, pending=True)
 
+    def _admit_jointly(self, now: float) -> list[str]:
+        """Waiting trucks that wait only for each other (four round a loop each wanting the next one's node, two
+        swapping ends of a one-lane corridor): no one can set off while the others stand, but together they can.
+        Admitted at once if the safety play finds an order in which all of them finish: on their quickest routes,
+        else with each in turn kept off the others' way where the layout has another (a passing place)."""
+        waiting = {
+            t.truck: t
+            for t in self.trucks.values()
+            if t.pending is not None and t.plan is None and t.frozen is None and t.wait is not None
+        }
+        group = sorted(
+            (
+                t
+                for t in waiting.values()
+                if t.wait is not None and t.wait.trucks and set(t.wait.trucks) <= set(waiting)
+            ),
+            key=lambda t: t.truck,
+        )
+        if len(group) < 2 or now < self._joint_at:
+            return []
+        self._joint_at = now + RETRY
+        plans = self._joint_plans(group)
+        for yielding in (None, *group):
+            if plans is None:
+                return []
+            if yielding is not None:
+                others = 0
+                for name, plan in plans.items():
+                    if name != yielding.truck:
+                        others |= plan.span(1, plan.last)
+                plans = self._joint_plans(group, yielding.truck, others)
+                if plans is None:
+                    continue
+            override = {
+                name: (mover(name, plan, 0, 0), self.table.conflict_mask(plan.held(0, 0)))
+                for name, plan in plans.items()
+            }
+            before = self._verdict()
+            after = self._verdict(override, exclude_fixed=frozenset(plans))
+            if set(plans) & (after.stuck | after.blocked) or not (after.stuck <= before.stuck):
+                continue
+            for name, plan in plans.items():
+                t = self.trucks[name]
+                t.plan, t.granted, t.released, t.pending, t.wait, t.holds_cache = plan, 0, 0, None, None, None
+            self.witness = after.witness
+            self.ledger.count("admitted_jointly", len(plans))
+            return sorted(plans)
+        return []
+
+    def _joint_plans(self, group: list[TruckTraffic], yielding: str = "", others: int = 0) -> dict[str, Plan] | None:
+        plans: dict[str, Plan] = {}
+        for t in group:
+            assert t.pending is not None
+            located = self.locate(t.truck)
+            if located is None:
+                return None
+            penalty = self._penalty(t.vehicle_type, others) if t.truck == yielding else None
+            try:
+                route = self.routers[t.vehicle_type].route(
+                    located[0], located[1], t.pending.node, t.pending.heading, penalty=penalty
+                )
+            except NoRoute:
+                return None
+            self._revisions += 1
+            goal = t.pending.goal or t.truck
+            plans[t.truck] = make_plan(
+                self.table, self.maps[t.vehicle_type], t.truck, goal, f"{goal}.{self._revisions}", route
+            )
+        return plans
+
+    def _penalty(self, vehicle_type: str, mask: int) -> Callable[[MapEdge], float]:
+        table = self.table
+
+        def penalty(edge: MapEdge) -> float:
+            return (
+                JOINT_DETOUR if any(table.conflicts[part] & mask for part in table.edge(vehicle_type, edge.id)) else 0.0
+            )
+
+        return penalty
+
     def _obstacles(self, remaining: int, truck: str) -> tuple[str, ...]:
         """The fixed obstacles (idle, e-stopped, offline trucks) in the way of ``remaining``."""
         return tuple(
@@ -270,10 +354,11 @@ class Traffic:
             out.append((mover(t.truck, t.plan, t.released, t.granted), t.holds(self.table)))
         return out
 
-    def _fixed(self, exclude: str = "") -> int:
+    def _fixed(self, exclude: str | frozenset[str] = "") -> int:
+        skip = {exclude} if isinstance(exclude, str) else exclude
         mask = 0
         for t in self.trucks.values():
-            if t.truck != exclude and (t.plan is None or t.frozen is not None):
+            if t.truck not in skip and (t.plan is None or t.frozen is not None):
                 mask |= t.holds(self.table)
         return mask
 
@@ -284,7 +369,9 @@ class Traffic:
                 mask |= t.holds(self.table)
         return mask
 
-    def _verdict(self, override: Mapping[str, tuple[Mover, int]] | None = None, exclude_fixed: str = "") -> Verdict:
+    def _verdict(
+        self, override: Mapping[str, tuple[Mover, int]] | None = None, exclude_fixed: str | frozenset[str] = ""
+    ) -> Verdict:
         pairs = [p for p in self._movers() if not override or p[0].truck not in override]
         pairs += list((override or {}).values())
         holds = {m.truck: held for m, held in pairs}
@@ -319,6 +406,7 @@ class Traffic:
                 elif not answer.accepted:
                     events.append(Event("refused", t.truck, answer.reason))
                     t.pending = None
+        changed += self._admit_jointly(now)
         # The longest waiting first: when the way frees, it goes to whoever has waited for it longest (a truck
         # backing out of a dock is not kept waiting by the stream passing it).
         verdict = self._verdict()
@@ -329,11 +417,12 @@ class Traffic:
             keep_clear, give_way = 0, 0
             giving: list[str] = []
             mine = t.wait.since if t.wait is not None else now + 1
-            for since, need, exempt, name in waiters:
+            head = self.witness[0][0] if self.witness else None  # the witness's next move: never held back
+            for since, need, exempt, name in waiters if t.truck != head else ():
                 if name == t.truck or t.truck in exempt or since >= mine:
                     continue
                 keep_clear |= need
-                if now - since >= PRIORITY_AFTER:
+                if now - since >= PRIORITY_AFTER and self.trucks[name].plan is not None:
                     give_way |= need
                     giving.append(name)
             self._giving = tuple(giving)
@@ -437,6 +526,13 @@ class Traffic:
                 self.witness = after.witness
                 return after
         self.ledger.decisions.append(self._perf() - started)
+        if t.truck in after.blocked:  # an e-stopped, faulted, offline or idle truck bars its way: say which
+            obstacles = self._obstacles(plan.remaining[t.granted], t.truck)
+            reason = f"waiting at {plan.node(t.granted)}: " + self._blocked_reason(obstacles).removeprefix(
+                "waiting for "
+            )
+            self._set_wait(t, reason, obstacles, plan.node(t.granted + 1), now, plan.steps[t.granted + 1])
+            return None
         needing = [
             m.truck
             for m, _ in self._movers()
@@ -493,14 +589,16 @@ class Traffic:
                 idle = other.plan is None and other.pending is None and other.frozen is None
                 if not idle or name in sent:
                     continue
-                place = self._free_parking(other)
+                place = self.free_parking(other.truck)
                 if place is not None:
                     out.append((name, Destination(place, reason=f"moved off for {t.truck}")))
                     sent.add(name)
                     self.ledger.count("evictions")
         return out
 
-    def _free_parking(self, t: TruckTraffic) -> str | None:
+    def free_parking(self, truck: str) -> str | None:
+        """The nearest parking place no one has as destination or stands on, by route time."""
+        t = self.trucks[truck]
         site_map = self.maps[t.vehicle_type]
         located = self.locate(t.truck)
         if located is None:
