@@ -26,19 +26,25 @@ from schemas.common import FLEET_WIDE
 from schemas.keys import (
     ALIVE,
     CMD,
+    COLLISION,
     DEFAULT_ROOT,
     DISPATCH_GOAL,
+    DISPATCH_PLACE,
     DISPATCH_REQUEST,
     ESTOP,
     FEEDBACK,
     GOAL,
     GOAL_CANCEL,
     GOAL_STATUS,
+    GRANT,
     HEALTH,
     HEARTBEAT,
     PARAMS,
     POSE,
+    SITE,
     STATE,
+    TRAFFIC,
+    TRAFFIC_EVENT,
     TRUTH,
     VDA5050,
     check_vehicle,
@@ -144,7 +150,7 @@ def grants(identity: str, fleet: Fleet) -> Grants:
                 put=(CMD.key(name, root=r), STATE.key(name, root=r), GOAL_STATUS.key(name, root=r),
                      PARAMS.key(name, root=r), *health),
                 subscribe=(POSE.key(name, root=r), ESTOP.key(name, root=r), FEEDBACK.key(name, root=r),
-                           HEARTBEAT.key(FLEET_WIDE, root=r)),
+                           HEARTBEAT.key(FLEET_WIDE, root=r), GRANT.key(name, root=r)),
                 serve=(GOAL.key(name, root=r), GOAL_CANCEL.key(name, root=r)),
                 token=tuple(token),
             )  # fmt: skip
@@ -160,10 +166,15 @@ def grants(identity: str, fleet: Fleet) -> Grants:
         raise ValueError(f"{identity}: not an identity of this fleet")
     health, token = _own(role, FLEET_WIDE, r) if role in FLEET_SERVICES else ([], [])
     if role == "sim":
-        return Grants(put=(*(TRUTH.key(v, root=r) for v in fleet.vehicles), *health), token=tuple(token))
+        trucks = [k for v in fleet.vehicles for k in (TRUTH.key(v, root=r), COLLISION.key(v, root=r))]
+        return Grants(put=(*trucks, *health), token=tuple(token))
     if role == "dispatcher":
         return Grants(
-            put=(*(ESTOP.key(v, root=r) for v in fleet.vehicles), HEARTBEAT.key(FLEET_WIDE, root=r), *health),
+            put=(
+                *(k for v in fleet.vehicles for k in (ESTOP.key(v, root=r), GRANT.key(v, root=r))),
+                *(spec.key(FLEET_WIDE, root=r) for spec in (HEARTBEAT, TRAFFIC, TRAFFIC_EVENT, SITE)),
+                *health,
+            ),
             subscribe=tuple(spec.pattern("*", r) for spec in (POSE, GOAL_STATUS, STATE, FEEDBACK)),  # as declared
             serve=(f"{r}/{FLEET_WIDE}/dispatcher/**",),
             query=tuple(k for v in fleet.vehicles for k in (GOAL.key(v, root=r), GOAL_CANCEL.key(v, root=r))),
@@ -173,8 +184,12 @@ def grants(identity: str, fleet: Fleet) -> Grants:
     if role == "vda5050":  # drives through the dispatcher, reads what it reports, mirrors its MQTT traffic
         return Grants(
             put=(*(VDA5050.pattern(v, r) for v in fleet.vehicles), *health),
-            subscribe=tuple(spec.pattern("*", r) for spec in (POSE, GOAL_STATUS, FEEDBACK)),  # as declared
-            query=(DISPATCH_GOAL.key(FLEET_WIDE, root=r), DISPATCH_REQUEST.key(FLEET_WIDE, root=r)),
+            subscribe=(
+                *(spec.pattern("*", r) for spec in (POSE, GOAL_STATUS, FEEDBACK)),  # as declared
+                TRAFFIC.key(FLEET_WIDE, root=r),
+                SITE.key(FLEET_WIDE, root=r),
+            ),
+            query=tuple(spec.key(FLEET_WIDE, root=r) for spec in (DISPATCH_GOAL, DISPATCH_PLACE, DISPATCH_REQUEST)),
             token=tuple(token),
             watch=(everyone,),
         )
@@ -186,7 +201,7 @@ def grants(identity: str, fleet: Fleet) -> Grants:
         if name not in fleet.operators:
             raise ValueError(f"{identity}: {name!r} is not an operator of this fleet")
         return Grants(
-            subscribe=(GOAL_STATUS.pattern("*", r), STATE.pattern("*", r)),
+            subscribe=(GOAL_STATUS.pattern("*", r), STATE.pattern("*", r), TRAFFIC.key(FLEET_WIDE, root=r)),
             query=(f"{r}/{FLEET_WIDE}/dispatcher/**",),
             watch=(everyone,),
         )
@@ -206,7 +221,7 @@ def _onboard(role: str, vehicle: str, fleet: Fleet) -> Grants:
     if role == "blackbox":
         return black_box
     onboard = [grants(f"{process}/{vehicle}", fleet) for process in TRUCK_ROLES]
-    return _union([*onboard, black_box, Grants(put=(TRUTH.key(vehicle, root=r),))])
+    return _union([*onboard, black_box, Grants(put=(TRUTH.key(vehicle, root=r), COLLISION.key(vehicle, root=r)))])
 
 
 def upstream_grants(vehicle: str, fleet: Fleet) -> Grants:
@@ -214,7 +229,7 @@ def upstream_grants(vehicle: str, fleet: Fleet) -> Grants:
     for this truck, ask its goal queryables, hear all it says and see its liveliness (and declare the fleet's)."""
     r = fleet.root
     return Grants(
-        put=(ESTOP.key(vehicle, root=r), HEARTBEAT.key(FLEET_WIDE, root=r)),
+        put=(ESTOP.key(vehicle, root=r), GRANT.key(vehicle, root=r), HEARTBEAT.key(FLEET_WIDE, root=r)),
         subscribe=(f"{r}/**",),
         query=(GOAL.key(vehicle, root=r), GOAL_CANCEL.key(vehicle, root=r)),
         token=(ALIVE.pattern(FLEET_WIDE, r),),
@@ -227,7 +242,10 @@ def truck_access_control(fleet: Fleet, vehicle: str) -> dict[str, Any]:
     simulator (this truck's truth only) and the fleet's router (``upstream_grants``), by certificate name."""
     if not fleet.onboard_routers or vehicle not in fleet.vehicles:
         raise ValueError(f"{vehicle!r} runs no router of its own in this fleet")
-    sim = Grants(put=(TRUTH.key(vehicle, root=fleet.root), *_own("sim", FLEET_WIDE, fleet.root)[0]))
+    sim = Grants(
+        put=(TRUTH.key(vehicle, root=fleet.root), COLLISION.key(vehicle, root=fleet.root),
+             *_own("sim", FLEET_WIDE, fleet.root)[0])
+    )  # fmt: skip
     parties = [(f"{role}/{vehicle}", grants(f"{role}/{vehicle}", fleet)) for role in (*TRUCK_ROLES, "blackbox")]
     parties += [("sim", sim), (UPSTREAM, upstream_grants(vehicle, fleet))]
     return _section(parties, fleet.root, "cert_common_names")

@@ -112,6 +112,9 @@ class VehicleStatus(Message):
     since: Stamp | None = None
     """When the truck last came online or went offline, by the dispatcher's clock."""
     offline_reason: Reason = ""
+    traffic: Reason = ""
+    """What traffic control says of it, with a site layout: ``idle``, ``granted to A3 of B2D``, ``waiting for
+    forklift-2 at N7``, ``e-stopped``."""
 
 
 class FleetStatus(Message):

@@ -23,6 +23,7 @@ from schemas.messages import (
     Health,
     Pose2D,
 )
+from schemas.traffic import Collision, Grant, PlaceGoal, SiteLayout, TrafficEvent, TrafficView
 from schemas.vda5050 import Vda5050Frame
 
 DEFAULT_ROOT = "fleet"
@@ -79,12 +80,21 @@ DISPATCH_MISSION = KeySpec("dispatch_mission", "dispatcher/mission", Mission, "q
 DISPATCH_REQUEST = KeySpec("dispatch_request", "dispatcher/request", DispatchRequest, "query", scope="fleet")
 DISPATCH_STATUS = KeySpec("dispatch_status", "dispatcher/status", FleetStatus, "query", scope="fleet")
 HEARTBEAT = KeySpec("heartbeat", "heartbeat", FleetHeartbeat, "publication", scope="fleet")
+GRANT = KeySpec("grant", "grant", Grant, "publication")
+"""The dispatcher's grant to one truck: its route and how far it may drive it."""
+COLLISION = KeySpec("collision", "collision", Collision, "publication")
+"""The simulator's bumper and protective field of one truck."""
+DISPATCH_PLACE = KeySpec("dispatch_place", "dispatcher/place", PlaceGoal, "query", scope="fleet")
+TRAFFIC = KeySpec("traffic", "traffic", TrafficView, "publication", scope="fleet")
+TRAFFIC_EVENT = KeySpec("traffic_event", "traffic/event", TrafficEvent, "publication", scope="fleet")
+SITE = KeySpec("site", "site", SiteLayout, "publication", scope="fleet")
 VDA5050 = KeySpec("vda5050", "vda5050/{service}", Vda5050Frame, "publication")
 """The gateway's MQTT traffic of one truck, one key per VDA 5050 topic (``vda5050/order``, ``vda5050/state``…)."""
 
 KEY_TABLE: tuple[KeySpec, ...] = (
     POSE, CMD, STATE, GOAL, GOAL_STATUS, FEEDBACK, ESTOP, TRUTH, HEALTH, ALIVE, GOAL_CANCEL, PARAMS,
     DISPATCH_GOAL, DISPATCH_MISSION, DISPATCH_REQUEST, DISPATCH_STATUS, HEARTBEAT, VDA5050,
+    GRANT, COLLISION, DISPATCH_PLACE, TRAFFIC, TRAFFIC_EVENT, SITE,
 )  # fmt: skip
 
 

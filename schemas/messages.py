@@ -44,7 +44,7 @@ class ControllerKind(StrEnum):
     """The hybrid law with what a truck needs to arrive from anywhere: a pose filter, reversing, staging."""
 
 
-ControlMode = Literal["global", "local", "settled", "staging", "stopped"]
+ControlMode = Literal["global", "local", "settled", "staging", "stopped", "route"]
 """What the controller is doing (the wire names of ``services.controller.modes.Mode``)."""
 GoalId = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.:-]+$")]
 PoseSource = Literal["nav200", "sim", "truth", "replay"]
@@ -134,6 +134,9 @@ class Goal(Message):
     """A speed limit for this goal, below the truck's own (``None``: the truck's)."""
     max_age: MaxAge = DEFAULT_MAX_AGE
     """The sender waits this long for the reply: a receiver that gets the goal later refuses it."""
+    node: Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[^\s/]{1,128}$")] | None = None
+    """A route goal to this node of the site's layout (at ``x``, ``y``): the truck follows its grants there and
+    arrives in the heading the last grant gives; ``None``: a free-space goal, driven straight."""
 
 
 class GoalReply(Message):
@@ -180,6 +183,8 @@ class StatusBits(Message):
     estop: bool = False
     drive_fault: bool = False
     steer_fault: bool = False
+    field_violated: bool = False
+    """Something is inside the safety scanner's protective field: the PLC holds the drive at zero."""
 
 
 class ActuatorFeedback(Message):

@@ -78,8 +78,8 @@ class Grant(Message):
 
 
 class PlaceGoal(Message):
-    """A goal to a node or a station of the site's layout (the dispatcher routes it), or a path of nodes to drive
-    exactly (a VDA 5050 order's base)."""
+    """A goal to a node or a station of the site's layout: the dispatcher routes it and drives it under its
+    traffic control (``any`` truck: the free one with the least route time to the station)."""
 
     SCHEMA = "forkfleet.PlaceGoal"
 
@@ -88,21 +88,19 @@ class PlaceGoal(Message):
     vehicle: Annotated[str, Field(pattern=r"^(any|[a-z0-9][a-z0-9_-]{0,62})$")]
     node: LayoutId | None = None
     station: LayoutId | None = None
-    path: list[LayoutId] = Field(default_factory=list, max_length=MAX_STEPS)
-    """Nodes to drive through in order (the first is where the truck stands), instead of a routed way."""
     tolerance_position: TolerancePosition = 0.05
     tolerance_heading: ToleranceHeading = 0.02
     controller: ControllerKind | None = Field(default=None, strict=False)
     max_speed: float | None = Field(default=None, gt=0.0, le=10.0)
-    queue: Literal["replace", "enqueue"] = "replace"
+    heading: Angle | None = None
+    """The heading to arrive in (``None``: the node's, from the layout, else any)."""
     source: Annotated[str, Field(max_length=64)] = "cli"
     max_age: MaxAge = DEFAULT_MAX_AGE
 
     @model_validator(mode="after")
     def _one_place(self) -> PlaceGoal:
-        given = sum(x is not None for x in (self.node, self.station)) + bool(self.path)
-        if given != 1:
-            raise ValueError("a place goal names exactly one of node, station or path")
+        if (self.node is None) == (self.station is None):
+            raise ValueError("a place goal names exactly one of node or station")
         if self.station is None and self.vehicle == "any":
             raise ValueError("'any' truck can be sent to a station only (the one with the least route time)")
         return self

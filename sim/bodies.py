@@ -15,12 +15,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 from shapely.geometry import Polygon
 from shapely.strtree import STRtree
 
 from schemas.site import KeepOut
 from services.common.site.geometry import placed
+
+NEAR = 3.0
+"""m: trucks' footprints farther apart than this are not measured one against the other (the least distance
+reported is then at least this)."""
 
 
 @dataclass(frozen=True)
@@ -100,46 +105,77 @@ class Bodies:
         self.keep_out_shapes = [Polygon(k.polygon) for k in keep_outs]
         self._keep_tree = STRtree(self.keep_out_shapes) if keep_outs else None
         self.reach = max((float(np.max(np.hypot(c[:, 0], c[:, 1]))) for c in corners), default=0.0)
+        leading = []
+        for c in self.corners:
+            front, rear = leading_width(c)
+            side = self.field.side
+            leading.append((float(c[:, 0].max()), front / 2 + side, float(c[:, 0].min()), rear / 2 + side))
+        self._leading = np.array(leading, dtype=float).reshape(-1, 4)
 
     def footprints(self, poses: NDArray[np.float64]) -> list[Polygon]:
-        return [Polygon(placed(c, *p)) for c, p in zip(self.corners, poses, strict=True)]
+        return list(self._feet(poses))
+
+    def _feet(self, poses: NDArray[np.float64]) -> NDArray[np.object_]:
+        rings = np.stack([placed(c, *p) for c, p in zip(self.corners, poses, strict=True)])
+        feet: NDArray[np.object_] = shapely.polygons(rings)
+        return feet
+
+    def _fields(self, poses: NDArray[np.float64], speeds: NDArray[np.float64]) -> list[Polygon | None]:
+        """Every truck's protective field (``field_polygon``, all at once)."""
+        p = self.field
+        speed = np.abs(speeds)
+        length = p.base + speed * p.reaction + speed * speed / (2.0 * p.braking)
+        forwards = speeds > 0
+        x0 = np.where(forwards, self._leading[:, 0], self._leading[:, 2])
+        half = np.where(forwards, self._leading[:, 1], self._leading[:, 3])
+        x1 = np.where(forwards, x0 + length, x0 - length)
+        local = np.stack([np.stack([x0, -half], 1), np.stack([x1, -half], 1), np.stack([x1, half], 1),
+                          np.stack([x0, half], 1)], 1)  # fmt: skip
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        world = np.empty_like(local)
+        world[..., 0] = local[..., 0] * c[:, None] - local[..., 1] * s[:, None] + poses[:, None, 0]
+        world[..., 1] = local[..., 0] * s[:, None] + local[..., 1] * c[:, None] + poses[:, None, 1]
+        shapes = shapely.polygons(world)
+        return [shapes[i] if speed[i] >= p.moving else None for i in range(len(speeds))]
 
     def check(self, poses: NDArray[np.float64], body_speeds: NDArray[np.float64]) -> BodyReport:
         """Contacts, fields and the least distance for trucks at ``poses`` (n × 3) moving at ``body_speeds``."""
-        feet = self.footprints(poses)
+        feet = self._feet(poses)
         n = len(feet)
         contacts: list[Contact] = []
         least, pair = math.inf, None
-        centres = poses[:, :2]
-        near_limit = 2 * self.reach + 3.0
         if n > 1:
-            gaps = np.hypot(centres[:, None, 0] - centres[None, :, 0], centres[:, None, 1] - centres[None, :, 1])
-            for i, j in zip(*np.nonzero(np.triu(gaps < near_limit, 1)), strict=True):
-                distance = feet[i].distance(feet[j])
+            tree = STRtree(feet)
+            near_pairs = tree.query(feet, predicate="dwithin", distance=NEAR)
+            for i, j in zip(*near_pairs, strict=True):
+                if i >= j:
+                    continue
+                distance = float(shapely.distance(feet[i], feet[j]))
                 if distance < least:
                     least, pair = distance, (self.names[i], self.names[j])
                 if distance == 0.0:
                     point = feet[i].intersection(feet[j]).representative_point()
                     contacts.append(Contact(self.names[i], self.names[j], "truck", point.x, point.y))
+            if pair is None:  # nobody near anyone: the least distance is beyond NEAR
+                least = NEAR
         if self._keep_tree is not None:
-            for i, foot in enumerate(feet):
-                for k in self._keep_tree.query(foot, predicate="intersects"):
-                    point = foot.intersection(self.keep_out_shapes[int(k)]).representative_point()
-                    contacts.append(Contact(self.names[i], self.keep_out_ids[int(k)], "keep_out", point.x, point.y))
-        fields: list[str | None] = []
-        for i in range(n):
-            fields.append(self._field_hit(i, poses, body_speeds[i], feet))
+            for i, k in zip(*self._keep_tree.query(feet, predicate="intersects"), strict=True):
+                foot = feet[int(i)]
+                point = foot.intersection(self.keep_out_shapes[int(k)]).representative_point()
+                contacts.append(Contact(self.names[int(i)], self.keep_out_ids[int(k)], "keep_out", point.x, point.y))
+        fields: list[str | None] = [None] * n
+        areas = self._fields(poses, body_speeds)
+        moving = [i for i, a in enumerate(areas) if a is not None]
+        if moving:
+            shapes = np.array([areas[i] for i in moving], dtype=object)
+            if n > 1:
+                for a, j in zip(*tree.query(shapes, predicate="intersects"), strict=True):
+                    i = moving[int(a)]
+                    if int(j) != i and fields[i] is None:
+                        fields[i] = self.names[int(j)]
+            if self._keep_tree is not None:
+                for a, k in zip(*self._keep_tree.query(shapes, predicate="intersects"), strict=True):
+                    i = moving[int(a)]
+                    if fields[i] is None:
+                        fields[i] = self.keep_out_ids[int(k)]
         return BodyReport(contacts, fields, least, pair)
-
-    def _field_hit(self, i: int, poses: NDArray[np.float64], speed: float, feet: list[Polygon]) -> str | None:
-        area = field_polygon(self.corners[i], (poses[i, 0], poses[i, 1], poses[i, 2]), float(speed), self.field)
-        if area is None:
-            return None
-        for j, foot in enumerate(feet):
-            if j != i and abs(poses[j, 0] - poses[i, 0]) < 2 * self.reach + 3 and area.intersects(foot):
-                return self.names[j]
-        if self._keep_tree is not None:
-            hits = self._keep_tree.query(area, predicate="intersects")
-            if len(hits):
-                return self.keep_out_ids[int(hits[0])]
-        return None

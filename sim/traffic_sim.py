@@ -275,7 +275,8 @@ class FloorSim:
                     )
             for i, t in enumerate(self.trucks):
                 v_cmd[i], d_cmd[i] = self._control(t, i, measured[i], now)
-            self._bodies(now, v_cmd)
+            if cfg.traffic:  # the ghost's bodies pass through each other: nothing to check
+                self._bodies(now, v_cmd)
             for i, t in enumerate(self.trucks):
                 if t.in_field or now < t.bumper_until or t.incident == "estop":
                     v_cmd[i] = 0.0

@@ -80,6 +80,8 @@ class FleetPlan:
     """Run the VDA 5050 gateway against this broker URL."""
     broker_listen: str | None = None
     """Run an MQTT broker (``forkfleet broker``) on this HOST:PORT, for the gateway."""
+    layout_site: Path | None = None
+    """A site file naming a LIF layout: the dispatcher runs traffic control on it, the trucks start on it."""
 
     def processes(self) -> list[ProcessSpec]:
         connect = ["--connect", self.router, "--root", self.root]
@@ -88,6 +90,8 @@ class FleetPlan:
         sim = ["sim", "serve", "--names", ",".join(self.vehicles), "--base-port", str(self.base_port), *connect]
         if self.scenario:
             sim += ["--scenario", str(self.scenario)]
+        if self.layout_site:
+            sim += ["--site", str(self.layout_site)]
         for vehicle, source in self.profiles.items():
             sim += ["--profile", f"{vehicle}={source}"]
         specs = [
@@ -122,7 +126,8 @@ class FleetPlan:
                     [ALIVE.key(vehicle, "plc", self.root)],
                 ),
             ]
-        specs.append(ProcessSpec("dispatcher", ["dispatcher", *connect], [ALIVE.key("_", "dispatcher", self.root)]))
+        dispatcher = ["dispatcher", *connect] + (["--site", str(self.layout_site)] if self.layout_site else [])
+        specs.append(ProcessSpec("dispatcher", dispatcher, [ALIVE.key("_", "dispatcher", self.root)]))
         if self.broker_listen is not None:
             specs.append(ProcessSpec("broker", ["broker", "--listen", self.broker_listen]))
         if self.vda5050 is not None:
@@ -346,6 +351,11 @@ def load_plan(args: argparse.Namespace) -> FleetPlan:
         root=data.get("root", "fleet"),
         profiles=_profiles(data, names, args.site.parent if args.site else Path.cwd()),
     )
+    if "layout" in data:
+        from services.common.site.layout import load_site
+
+        load_site(args.site)  # a broken layout stops the launch before anything starts (LayoutError)
+        plan.layout_site = args.site.resolve()
     if args.vda5050 is not None:
         plan.vda5050 = args.broker or f"mqtt://{args.vda5050}"
         plan.broker_listen = None if args.broker else args.vda5050
@@ -396,7 +406,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--site",
         type=Path,
         metavar="FILE",
-        help="site JSON: vehicles, router, base_port, controller, scenario, profile(s)",
+        help="site JSON: vehicles, router, base_port, controller, scenario, profile(s); a LIF layout with keep-outs, "
+        "start nodes and parking (traffic control)",
     )
     parser.add_argument(
         "--router",

@@ -10,7 +10,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from schemas import EStop, Goal, GoalReply, GoalStatus, Pose2D
+from schemas import EStop, Goal, GoalReply, GoalStatus, Grant, Pose2D
 from services.common.estop import EStopHolds, EStopResult
 from services.common.numeric import wrap_angle
 from services.controller.command import Goal2D
@@ -19,6 +19,8 @@ from services.controller.controllers import controller
 from services.controller.modes import Mode, Reason
 from services.controller.params import ControlParams
 from services.controller.progress import ProgressCheck
+from services.controller.route import FollowParams
+from services.controller.route_goal import RouteRun, path_of, route_sample
 
 MAX_QUEUED = 100
 """Goals a controller queues at most (a bus-facing state: bounded)."""
@@ -37,6 +39,12 @@ class ActiveGoal:
     reason_code: Reason = Reason.NONE
     """The controller's last reported phase-change reason."""
     progress: ProgressCheck | None = None
+    route: RouteRun | None = None
+    """A route goal's route and grant (``None``: a free-space goal)."""
+    phase: str = ""
+    """A route goal's phase (``waiting``, ``route``, ``arrival``, ``overrun``)."""
+    grant_reason: str = ""
+    """Why the dispatcher grants no further (from its last grant)."""
 
 
 @dataclass(frozen=True)
@@ -116,6 +124,20 @@ class GoalTracker:
                 return GoalReply(stamp=now, goal_id=goal_id, accepted=True, reason=reason), [status]
         return GoalReply(stamp=now, goal_id=goal_id, accepted=False, reason=f"no goal {goal_id!r}"), []
 
+    def on_grant(self, grant: Grant) -> str | None:
+        """The dispatcher's grant for the route goal being driven; the reason it is not taken, or ``None``."""
+        active = self.active
+        if active is None or active.succeeded or active.route is None:
+            return "no route goal is being driven"
+        if grant.goal_id != active.goal.goal_id:
+            return f"grant for goal {grant.goal_id}, not {active.goal.goal_id}"
+        if not grant.steps:
+            return None  # the dispatcher has no route for it yet
+        refused = active.route.grant(grant.revision, path_of(grant), grant.granted)
+        if refused is None:
+            active.grant_reason = grant.reason
+        return refused
+
     def apply_estop(self, message: EStop, clock: float, now: int) -> tuple[EStopResult, list[GoalStatus]]:
         """One e-stop message against the holds (``clock``: monotonic s); the first hold aborts every goal."""
         result = self.estop.apply(message, clock, now)
@@ -143,15 +165,20 @@ class GoalTracker:
         if (now - active.started_at) / 1e9 > (goal.timeout or self.config.goal_timeout):
             statuses = [self._end("aborted", f"timeout after {(now - active.started_at) / 1e9:.0f} s", now, pose)]
             return self._hold("stopped", "goal timed out"), statuses + self._start_next(now)
+        target = Goal2D(goal.x, goal.y, goal.theta, (goal.tolerance_position, goal.tolerance_heading))
         law = controller(active.params.controller)
-        active.state, cmd = law.step(
-            active.state,
-            (pose.x, pose.y, pose.theta),
-            Goal2D(goal.x, goal.y, goal.theta, (goal.tolerance_position, goal.tolerance_heading)),
-            active.params,
-            self.config.control_period,
-            odometry,
-        )
+        if active.route is not None:
+            sample = route_sample(
+                active.route, (pose.x, pose.y, pose.theta), odometry, target, active.params,
+                self._follow_params(), self.config.control_period, self.held_delta,
+            )  # fmt: skip
+            if sample.command is None:
+                return self._following(active, pose, sample.v, sample.delta, sample.phase, now)
+            active.phase, cmd = sample.phase, sample.command
+        else:
+            active.state, cmd = law.step(
+                active.state, (pose.x, pose.y, pose.theta), target, active.params, self.config.control_period, odometry
+            )
         nav = cmd.nav
         mode = Mode(int(cmd.mode)).label
         reason = ""
@@ -217,6 +244,46 @@ class GoalTracker:
             self.active.progress = None
         return self._hold("stopped", reason)
 
+    # -- route goals -------------------------------------------------------------------------------------------
+    def _follow_params(self) -> FollowParams:
+        return FollowParams(wheelbase=self.config.gains.l, delta_max=self.config.drive_limits.delta_max)
+
+    def _following(
+        self, active: ActiveGoal, pose: Pose2D, v: float, delta: float, phase: str, now: int
+    ) -> tuple[Output, list[GoalStatus]]:
+        """A route goal's command before its arrival: following the route, or standing at the grant's end."""
+        goal = active.goal
+        if goal.max_speed is not None:
+            v = max(-goal.max_speed, min(goal.max_speed, v))
+        reason = ""
+        if phase != active.phase:
+            text = {"waiting": "at the end of its grant" + (f": {active.grant_reason}" if active.grant_reason else ""),
+                    "route": "following its route", "overrun": "past the end of its grant: stopped"}  # fmt: skip
+            reason = f"{active.phase or 'start'} → {phase}: {text.get(phase, phase)}"
+            active.phase = phase
+        self.held_delta = delta
+        self.last_mode = Mode.ROUTE.label
+        heading = active.route.path.final_heading if active.route is not None and active.route.path else goal.theta
+        rho = math.hypot(goal.x - pose.x, goal.y - pose.y)
+        out = Output(v=v, delta=delta, mode=Mode.ROUTE.label, rho=rho, theta_e=float(wrap_angle(pose.theta - heading)),
+                     goal_id=goal.goal_id, reason=reason)  # fmt: skip
+        if phase in ("waiting", "overrun"):
+            active.progress = None  # waiting for a grant is not a stall: the check starts afresh when it drives
+            return out, []
+        route = active.route
+        ahead = rho
+        if route is not None and route.path is not None and route.follow.step <= route.path.n:
+            x, y = route.path.points[route.follow.step]
+            ahead = math.hypot(x - pose.x, y - pose.y)  # to the end of the step being driven
+        step = route.follow.step if route is not None else 0
+        stalled = self._progress(active, now).update(
+            ahead, 0.0, (phase, step, route.follow.phase if route else ""), now
+        )
+        if stalled is not None:
+            statuses = [self._end("aborted", stalled, now, pose)]
+            return self._hold("stopped", stalled), statuses + self._start_next(now)
+        return out, []
+
     # -- internals ---------------------------------------------------------------------------------------------
     def _progress(self, active: ActiveGoal, now: int) -> ProgressCheck:
         if active.progress is None:
@@ -239,6 +306,8 @@ class GoalTracker:
             self.config.robust,
         )
         self.active = ActiveGoal(goal, accepted_at, now, params, controller(params.controller).initial_state(()))
+        if goal.node is not None:
+            self.active.route = RouteRun()
         self.last_mode = "stopped"
         return [self._status(goal, "active", now, accepted_at=accepted_at, started_at=now)]
 
@@ -266,8 +335,10 @@ class GoalTracker:
         error_p = error_h = None
         pose = pose or self.last_pose
         if pose is not None:
+            route = active.route
+            heading = route.path.final_heading if route is not None and route.path is not None else active.goal.theta
             error_p = math.hypot(pose.x - active.goal.x, pose.y - active.goal.y)
-            error_h = float(wrap_angle(pose.theta - active.goal.theta))
+            error_h = float(wrap_angle(pose.theta - heading))
         status = self._status(
             active.goal,
             state,

@@ -22,6 +22,8 @@ class Mode(IntEnum):
     """The robust controller's way to the staging pose on the goal's axis."""
     STOPPED = 4
     """No goal, or the command withheld (a stale or implausible pose, an e-stop)."""
+    ROUTE = 5
+    """Following a route on the site's layout, within its grant (then the arrival at its last node)."""
 
     @property
     def label(self) -> str:

@@ -145,6 +145,23 @@ def _turn(state: FollowState, theta: float, wheel: float, p: FollowParams) -> tu
     return state, FollowCommand(max(v, p.creep), lock)
 
 
+ON_PATH = 0.3
+"""m from a route's line within which a truck is on it."""
+
+
+def _where_on(path: RoutePath, x: float, y: float, theta: float, granted: int) -> int | None:
+    """The step the truck is on (near its line, between its ends, in its heading), the last such; ``None``."""
+    found = None
+    for k in range(1, min(granted, path.n) + 1):
+        (x0, y0), d = path.points[k - 1], path.direction(k)
+        along = (x - x0) * math.cos(d) + (y - y0) * math.sin(d)
+        across = -(x - x0) * math.sin(d) + (y - y0) * math.cos(d)
+        heading_error = abs(math.remainder(path.headings[k - 1] - theta, math.tau))
+        if -ON_PATH <= along <= path.length(k) + ON_PATH and abs(across) <= ON_PATH and heading_error < 0.5:
+            found = k
+    return found
+
+
 def follow(
     state: FollowState,
     pose: tuple[float, float, float],
@@ -158,6 +175,10 @@ def follow(
     p = params
     if state.phase == "arrive" or path.n == 0:
         return replace(state, phase="arrive"), FollowCommand(0.0, 0.0, arrive=True)
+    if state.phase == "start" and math.hypot(x - path.points[0][0], y - path.points[0][1]) > ON_PATH:
+        k = _where_on(path, x, y, theta, granted)
+        if k is not None:  # a new goal taken over mid-route (its route carries on from the last one's)
+            state = FollowState(k, "drive")
     if state.phase == "start":
         error = math.remainder(path.headings[0] - theta, math.tau)
         if abs(error) > p.turn_tolerance * 4 and path.turns[0] != 0.0:

@@ -27,6 +27,7 @@ from schemas import (
     GoalCancel,
     GoalReply,
     GoalStatus,
+    Grant,
     Message,
     MessageRejected,
     Pose2D,
@@ -34,7 +35,7 @@ from schemas import (
     now_ns,
 )
 from schemas.common import FLEET_WIDE
-from schemas.keys import CMD, ESTOP, FEEDBACK, GOAL, GOAL_CANCEL, GOAL_STATUS, HEARTBEAT, PARAMS, POSE, STATE
+from schemas.keys import CMD, ESTOP, FEEDBACK, GOAL, GOAL_CANCEL, GOAL_STATUS, GRANT, HEARTBEAT, PARAMS, POSE, STATE
 from services.common.limits import DriveLimits
 from services.common.requests import request_age_refusal
 from services.common.runtime import ServiceRuntime
@@ -109,6 +110,7 @@ class ControllerService:
         rt.subscribe(ESTOP, self.on_estop)
         rt.subscribe(FEEDBACK, self.on_feedback)
         rt.subscribe(HEARTBEAT, self.on_heartbeat, vehicle=FLEET_WIDE)
+        rt.subscribe(GRANT, self.on_grant)
         rt.declare(rt.session.declare_queryable(rt.key(GOAL), self.on_goal_query))
         rt.declare(rt.session.declare_queryable(rt.key(GOAL_CANCEL), self.on_cancel_query))
         rt.announce()  # alive once a goal can be answered: whoever waits for the token may send one at once
@@ -177,6 +179,18 @@ class ControllerService:
         text = f"{run} implausible poses in a row ({reason})"
         log.warning("%s: %s: stopping", self.config.vehicle, text)
         self._emit(self.tracker.zero(text), self.tracker.abort(text, now), now)
+
+    def on_grant(self, message: Message, key: str) -> None:
+        """The dispatcher's grant for a route goal: how far the truck may drive (never further)."""
+        assert isinstance(message, Grant)
+        if message.vehicle != self.config.vehicle:
+            self.runtime.health.reject("wrong_vehicle", key)
+            return
+        with self._lock:
+            refused = self.tracker.on_grant(message)
+        if refused is not None and not refused.startswith(("no route goal", "grant for goal")):
+            self.runtime.health.reject("grant_refused", refused)
+            log.warning("%s: %s", self.config.vehicle, refused)
 
     def on_feedback(self, message: Message, key: str) -> None:
         assert isinstance(message, ActuatorFeedback)

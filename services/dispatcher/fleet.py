@@ -76,6 +76,10 @@ class VehicleInfo:
     has it (no goal driven twice)."""
     goal_id: str | None = None
     goal_state: str | None = None
+    goal_pose: tuple[float, float, float] | None = None
+    """Where its goal is (the last one it accepted, until it ends)."""
+    traffic: str = ""
+    """What traffic control says of it (``waiting for forklift-2 at N7``), set by the dispatcher for status."""
     error_position: float | None = None
     error_heading: float | None = None
     last_fault: str = ""
@@ -117,6 +121,7 @@ class VehicleInfo:
             online=self.online,
             since=self.since,
             offline_reason="" if self.online else self.offline_reason,
+            traffic=self.traffic,
         )
 
 

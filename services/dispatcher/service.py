@@ -36,6 +36,7 @@ from schemas.keys import (
     ALIVE,
     DISPATCH_GOAL,
     DISPATCH_MISSION,
+    DISPATCH_PLACE,
     DISPATCH_REQUEST,
     DISPATCH_STATUS,
     ESTOP,
@@ -54,15 +55,22 @@ from services.dispatcher.estops import HeldEStops
 from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, VehicleInfo
 from services.dispatcher.heartbeat import HEARTBEAT_PERIOD, Heartbeat
 from services.dispatcher.missions import FORWARD_TIMEOUT, REPLY_MARGIN, MissionDesk, answer_wait, reply
+from services.dispatcher.site_desk import SiteDesk
+from services.dispatcher.traffic_dispatch import TrafficDispatch
 
 log = logging.getLogger(__name__)
 TICK = 0.1
 
 
-class DispatcherService(MissionDesk):
-    def __init__(self, runtime: ServiceRuntime, clock: Callable[[], float] = time.monotonic) -> None:
+class DispatcherService(TrafficDispatch, MissionDesk):
+    def __init__(
+        self, runtime: ServiceRuntime, clock: Callable[[], float] = time.monotonic, desk: SiteDesk | None = None
+    ) -> None:
         self.runtime = runtime
         self.clock = clock
+        self.desk = desk
+        """The site's layout and traffic control (``None``: free space)."""
+        self._traffic_init()
         self.fleet = FleetState()
         self.estops = HeldEStops(lambda vehicle, message: self.runtime.publish(ESTOP, message, vehicle=vehicle))
         self.heartbeat = Heartbeat(lambda message: self.runtime.publish(HEARTBEAT, message, vehicle=FLEET_WIDE))
@@ -81,6 +89,7 @@ class DispatcherService(MissionDesk):
         rt.subscribe(FEEDBACK, self.on_feedback, vehicle="*")
         rt.serve_queries(rt.key(DISPATCH_GOAL, "_"), self.handle_goal)
         rt.serve_queries(rt.key(DISPATCH_MISSION, "_"), self.handle_mission)
+        rt.serve_queries(rt.key(DISPATCH_PLACE, "_"), self.handle_place)
         rt.serve_queries(rt.key(DISPATCH_REQUEST, "_"), self.handle_request)
         rt.serve_queries(rt.key(DISPATCH_STATUS, "_"), self.handle_status)
         self._outbox = queue.Queue()
@@ -174,9 +183,13 @@ class DispatcherService(MissionDesk):
             info = self._vehicle(key, message.vehicle)
             if info is None:
                 return
+            if message.state in TERMINAL:
+                self.traffic_ended(info.vehicle, message.goal_id)
             if info.goal_id not in (None, message.goal_id) and message.state in TERMINAL:
                 return  # an old goal ending after a newer one took over
             info.goal_id, info.goal_state = message.goal_id, message.state
+            if message.state in TERMINAL:
+                info.goal_pose = None
             if message.error_position is not None:
                 info.error_position, info.error_heading = message.error_position, message.error_heading
             if message.state in ("aborted", "canceled"):
@@ -209,10 +222,24 @@ class DispatcherService(MissionDesk):
         if isinstance(goal, bytes):
             return goal
         assert isinstance(goal, Goal)
+        if self.desk is not None and goal.queue == "replace":
+            if goal.vehicle == "any":
+                return self._refuse("invalid_request", "with a site layout, send 'any' truck to a station (--station)")
+            with self._lock:
+                vehicle = self._choose(goal.vehicle, goal.x, goal.y)
+            if isinstance(vehicle, bytes):
+                return vehicle
+            routed = self.route_pose_goal(goal)
+            assert routed is not None
+            return routed
+        if goal.node is not None and self.desk is None:
+            goal = goal.model_copy(update={"node": None})  # free space: a node's name means nothing here
         with self._lock:
             vehicle = self._choose(goal.vehicle, goal.x, goal.y)
             if isinstance(vehicle, bytes):
                 return vehicle
+            if self.desk is None and (clash := self.footprint_refusal(goal, vehicle)) is not None:
+                return self._refuse("goal_footprint", f"goal {goal.goal_id} refused: {clash}")
             info = self.fleet.get(vehicle)
             if goal.queue == "enqueue" and not info.idle:
                 if len(info.queue) >= MAX_QUEUED:
@@ -268,6 +295,7 @@ class DispatcherService(MissionDesk):
             with self._lock:
                 info = self.fleet.get(goal.vehicle)
                 info.goal_id, info.goal_state = goal.goal_id, "accepted"
+                info.goal_pose = (goal.x, goal.y, goal.theta)
                 info.error_position = info.error_heading = None
         else:
             self.runtime.health.reject("goal_refused", answer.reason)
@@ -322,6 +350,8 @@ class DispatcherService(MissionDesk):
     def handle_status(self, payload: bytes, waited: float = 0.0) -> bytes:
         now = self.clock()
         with self._lock:
+            for vehicle, info in self.fleet.vehicles.items():
+                info.traffic = self.traffic_status(vehicle)
             vehicles = [info.status(now) for _, info in sorted(self.fleet.vehicles.items())]
         return FleetStatus(stamp=now_ns(), vehicles=vehicles).to_json()
 
@@ -358,3 +388,4 @@ class DispatcherService(MissionDesk):
         for goal in to_send:
             self.later(partial(self._send_queued, goal))
         self.estops.repeat(now)
+        self.traffic_tick()

@@ -260,14 +260,25 @@ DEFAULT_MAP = RegisterMap(
             ("control", ("enable", "fault_reset", "estop")),
             (
                 "status",
-                ("ready", "enabled", "watchdog_tripped", "estop", "drive_fault", "steer_fault", "setpoint_limited"),
+                (
+                    "ready",
+                    "enabled",
+                    "watchdog_tripped",
+                    "estop",
+                    "drive_fault",
+                    "steer_fault",
+                    "setpoint_limited",
+                    "field_violated",
+                ),
             ),
         )
         for bit, name in enumerate(names)
     ),
 )
 """The default layout (``docs/plc.md``), plus status bit 6 ``setpoint_limited`` (a setpoint beyond the PLC's limits
-was clamped). The setpoint limits are the paper truck's: the map never admits more than the truck may do."""
+was clamped) and bit 7 ``field_violated`` (the safety laser scanner's protective field: the PLC holds the drive at
+zero while it is set, whatever the command). The setpoint limits are the paper truck's: the map never admits more
+than the truck may do."""
 
 
 def load_map(path: Path) -> RegisterMap:

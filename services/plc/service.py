@@ -31,7 +31,7 @@ from services.plc.registers import Feedback, Setpoints
 from services.plc.sequencer import EnableSequencer
 
 log = logging.getLogger(__name__)
-STATUS_FIELDS = ("ready", "enabled", "watchdog_tripped", "estop", "drive_fault", "steer_fault")
+STATUS_FIELDS = ("ready", "enabled", "watchdog_tripped", "estop", "drive_fault", "steer_fault", "field_violated")
 
 
 @dataclass

@@ -8,6 +8,7 @@ import itertools
 import logging
 import math
 import queue
+import re
 import threading
 from collections.abc import Callable
 from functools import partial
@@ -22,6 +23,10 @@ from services.vda5050.truck import DrivenGoal, GatewaySettings, Truck
 log = logging.getLogger(__name__)
 QUERY_TIMEOUT = 5.0
 SOURCE = "vda5050"
+
+
+_LAYOUT_ID = re.compile(r"^[^\s/]{1,128}$")
+"""A node id the dispatcher can check against its layout (with a layout, it must be one of its nodes)."""
 
 
 class Driving:
@@ -79,6 +84,7 @@ class Driving:
             tolerance_heading=t.tolerance_heading,
             max_speed=t.max_speed,
             max_age=QUERY_TIMEOUT,
+            node=t.node_id if _LAYOUT_ID.match(t.node_id) else None,
         )
         answer = self._query(DISPATCH_GOAL.key("_", root=self.runtime.root), goal.to_json())
         with self._lock:

@@ -59,6 +59,8 @@ class PlcModel:
         self.drive_fault = False
         self.steer_fault = False
         self.setpoint_limited = False
+        self.field_violated = False
+        """The safety scanner's input (the simulator sets it): the drive is held at zero while it is set."""
         self.target_speed = 0.0
         self.target_steer = 0.0
         self.last_heartbeat_change = self.clock()
@@ -103,6 +105,7 @@ class PlcModel:
                 "drive_fault": self.drive_fault,
                 "steer_fault": self.steer_fault,
                 "setpoint_limited": self.setpoint_limited,
+                "field_violated": self.field_violated,
             },
             speed=float(self.motor.v),
             steer=float(self.motor.delta),
@@ -153,7 +156,9 @@ class PlcModel:
             self.setpoint_limited = abs(speed) > limit_speed + 1e-9 or abs(steer) > limit_steer + 1e-9
             speed = max(-limit_speed, min(limit_speed, speed))
             steer = max(-limit_steer, min(limit_steer, steer))
-            if self.enabled:
+            if self.enabled and self.field_violated:
+                self.target_speed, self.target_steer = 0.0, steer  # the scanner's stop: braking, not a trip
+            elif self.enabled:
                 self.target_speed, self.target_steer = speed, steer
             else:
                 self.target_speed = 0.0  # ramp to a stop; steering stays where it is
@@ -171,6 +176,10 @@ class PlcModel:
         self.enabled = False
         self.trip_time = now
         self._reset_since_trip = False
+
+    def set_field(self, violated: bool) -> None:
+        with self._lock:
+            self.field_violated = violated
 
     def inject_fault(self, drive: bool = False, steer: bool = False) -> None:
         with self._lock:

@@ -12,7 +12,8 @@ import argparse
 import importlib
 from pathlib import Path
 
-BENCHMARKS = ("sim", "step", "nav200", "plc", "record", "replay", "latency", "fleet", "up", "faults", "lab", "vda5050")
+BENCHMARKS = ("sim", "step", "nav200", "plc", "record", "replay", "latency", "fleet", "up", "faults", "lab", "vda5050",
+              "traffic")  # fmt: skip
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:

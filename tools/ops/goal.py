@@ -1,10 +1,13 @@
-"""``forkfleet goal``: send a truck (or the nearest idle one) to a pose.
+"""``forkfleet goal``: send a truck (or the nearest idle one) to a pose, or on a site's layout to a node or a
+station (routed, under traffic control).
 
 Examples::
 
     forkfleet goal forklift-1 --pose=0,0,0 --wait
     forkfleet goal any --pose=12.5,-3,90deg --tolerance=0.02,1deg --json
     forkfleet goal forklift-2 --pose=4,2,180deg --queue enqueue
+    forkfleet goal forklift-1 --node M05 --wait
+    forkfleet goal any --station S-B3 --wait
 
 Exit codes: 0 accepted (or, with --wait, succeeded); 1 rejected, aborted or canceled; 2 bad arguments;
 3 no router or dispatcher; 4 timed out waiting.
@@ -21,8 +24,18 @@ import time
 import uuid
 from typing import Any
 
-from schemas import ControllerKind, ControllerState, DispatchReply, Goal, GoalStatus, MessageRejected, decode, now_ns
-from schemas.keys import DISPATCH_GOAL, GOAL_STATUS, STATE
+from schemas import (
+    ControllerKind,
+    ControllerState,
+    DispatchReply,
+    Goal,
+    GoalStatus,
+    MessageRejected,
+    PlaceGoal,
+    decode,
+    now_ns,
+)
+from schemas.keys import DISPATCH_GOAL, DISPATCH_PLACE, GOAL_STATUS, STATE, KeySpec
 from tools.args import parse_pose, parse_tolerance, positive_float
 from tools.ops.client import Bus, OperatorError, add_arguments, fail
 
@@ -38,12 +51,21 @@ def target(text: str) -> str:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+def layout_id(text: str) -> str:
+    if not text or len(text) > 128 or any(c.isspace() or c == "/" for c in text):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a layout id (1–128 characters, no spaces or slashes)")
+    return text
+
+
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(
         prog="forkfleet goal", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("vehicle", type=target, help="vehicle id, or 'any' for the nearest idle truck")
-    parser.add_argument("--pose", type=parse_pose, required=True, metavar="X,Y,THETA", help="goal pose (m, m, rad|deg)")
+    place = parser.add_mutually_exclusive_group(required=True)
+    place.add_argument("--pose", type=parse_pose, metavar="X,Y,THETA", help="goal pose (m, m, rad|deg)")
+    place.add_argument("--node", type=layout_id, metavar="ID", help="a node of the site's layout (routed)")
+    place.add_argument("--station", type=layout_id, metavar="ID", help="a station of the site's layout (routed)")
     parser.add_argument(
         "--tolerance",
         type=parse_tolerance,
@@ -92,7 +114,31 @@ class Follower:
             self.state = state
 
 
+def place_goal(args: argparse.Namespace) -> PlaceGoal:
+    return PlaceGoal(
+        stamp=now_ns(),
+        goal_id=args.goal_id or f"g-{uuid.uuid4().hex[:8]}",
+        vehicle=args.vehicle,
+        node=args.node,
+        station=args.station,
+        tolerance_position=args.tolerance[0],
+        tolerance_heading=args.tolerance[1],
+        controller=args.controller,
+        max_speed=args.max_speed,
+        max_age=args.timeout,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.pose is None:
+        if args.vehicle == "any" and args.station is None:
+            print("forkfleet goal: 'any' truck goes to a station (--station), not to a node", file=sys.stderr)
+            return 2
+        if args.queue != "replace":
+            print("forkfleet goal: --queue enqueue is for --pose goals", file=sys.stderr)
+            return 2
+        place = place_goal(args)
+        return _send(args, place, DISPATCH_PLACE, place.goal_id)
     x, y, theta = args.pose
     goal = Goal(
         stamp=now_ns(),
@@ -109,14 +155,19 @@ def run(args: argparse.Namespace) -> int:
         max_speed=args.max_speed,
         max_age=args.timeout,
     )
+    return _send(args, goal, DISPATCH_GOAL, goal.goal_id)
+
+
+def _send(args: argparse.Namespace, request: Goal | PlaceGoal, spec: KeySpec, goal_id: str) -> int:
     follower = Follower()
-    follower.goal_id = goal.goal_id
+    follower.goal_id = goal_id
+    goal = request
     try:
         with Bus(args) as bus:
             subs = []
             if args.wait and args.vehicle != "any":
                 subs = _follow(bus, follower, args.vehicle)
-            answer = bus.query(DISPATCH_GOAL, goal, DispatchReply)
+            answer = bus.query(spec, request, DispatchReply)
             if not answer.accepted:
                 _print(
                     args,
@@ -161,7 +212,7 @@ def _follow(bus: Bus, follower: Follower, vehicle: str) -> list[Any]:
     ]
 
 
-def _wait(args: argparse.Namespace, follower: Follower, goal: Goal, vehicle: str) -> int:
+def _wait(args: argparse.Namespace, follower: Follower, goal: Goal | PlaceGoal, vehicle: str) -> int:
     end = time.monotonic() + args.wait_timeout
     interactive = sys.stdout.isatty() and not args.json
     moved_at = time.monotonic()

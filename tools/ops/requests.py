@@ -150,7 +150,12 @@ def _show(fleet: FleetStatus, as_json: bool, compact: bool = False) -> int:
     if as_json:
         print(fleet.model_dump_json() if compact else fleet.model_dump_json(indent=2), flush=True)
         return 0
-    rows = [("vehicle", "link", "services", "pose (x, y, θ°)", "mode", "goal", "error (m, °)", "last fault")]
+    rows: list[tuple[str, ...]] = [
+        ("vehicle", "link", "services", "pose (x, y, θ°)", "mode", "goal", "error (m, °)", "last fault")
+    ]
+    traffic = any(v.traffic for v in fleet.vehicles)
+    if traffic:
+        rows[0] += ("traffic",)
     for v in fleet.vehicles:
         pose = "—" if v.pose is None else f"{v.pose[0]:.2f}, {v.pose[1]:.2f}, {math.degrees(v.pose[2]):.1f}"
         if v.pose_stamp is not None and (late := (now_ns() - v.pose_stamp) / 1e9) > 1.0:
@@ -162,7 +167,8 @@ def _show(fleet: FleetStatus, as_json: bool, compact: bool = False) -> int:
         )
         goal = "—" if v.goal_id is None else f"{v.goal_id} {v.goal_state}" + (f" +{v.queued}" if v.queued else "")
         link = ("online" if v.online else f"OFFLINE ({v.offline_reason})") + _since(v.since)
-        rows.append((v.vehicle, link, ",".join(v.services) or "—", pose, v.mode or "—", goal, err, v.last_fault or "—"))
+        cells = (v.vehicle, link, ",".join(v.services) or "—", pose, v.mode or "—", goal, err, v.last_fault or "—")
+        rows.append(cells + ((v.traffic or "—",) if traffic else ()))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for row in rows:
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())

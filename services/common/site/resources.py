@@ -162,6 +162,10 @@ def edge_parts(site_map: SiteMap, edge: str, corners: NDArray[np.float64]) -> li
     return [swept_straight(corners, p, q, e.heading) for p, q in itertools.pairwise(points)]
 
 
+UNIONS_KEPT = 4096
+"""Unions of resource sets a table keeps for ``union``."""
+
+
 class ResourceTable:
     """Every resource of every vehicle type, and their conflicts."""
 
@@ -190,6 +194,22 @@ class ResourceTable:
                 self._edges[(vehicle_type, edge)] = tuple(self._add("edge", edge, vehicle_type, p) for p in parts)
         self._tree = STRtree([r.area for r in self.resources])
         self.conflicts = self._conflicts(settings.clearance)
+        self._unions: dict[int, Polygon] = {}
+
+    def union(self, mask: int) -> Polygon | None:
+        """The area of ``mask``'s resources together, prepared for ``covers`` (kept: the same sets recur)."""
+        found = self._unions.get(mask)
+        if found is not None:
+            return found
+        areas = [self.resources[i].area for i in members(mask)]
+        if not areas:
+            return None
+        union = areas[0] if len(areas) == 1 else shapely.union_all(areas)
+        shapely.prepare(union)
+        if len(self._unions) >= UNIONS_KEPT:
+            self._unions.clear()
+        self._unions[mask] = union
+        return union
 
     def _add(self, kind: Kind, rid: str, vehicle_type: str, core: Polygon, heading: float | None = None) -> int:
         index = len(self.resources)

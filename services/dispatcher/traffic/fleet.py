@@ -7,12 +7,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import shapely
 from numpy.typing import NDArray
 from shapely.geometry import Polygon
 
 from services.common.site.geometry import footprint, grown
-from services.common.site.resources import ResourceTable, members
+from services.common.site.resources import ResourceTable
 from services.dispatcher.traffic.plan import Plan
 
 MOVED = 0.02
@@ -49,8 +48,7 @@ class TruckTraffic:
     corners: NDArray[np.float64]
     pose: tuple[float, float, float] | None = None
     pose_time: float = -math.inf
-    body: Polygon | None = None
-    """The footprint at the last pose."""
+    _body: Polygon | None = None
     frozen: str | None = None
     """Why it cannot move (e-stopped, faulted, offline); ``None``: it can."""
     plan: Plan | None = None
@@ -67,6 +65,8 @@ class TruckTraffic:
     wait: Wait | None = None
     reroute_at: float = 0.0
     holds_cache: tuple[tuple[str, int, int], int] | None = None
+    release_checked: tuple[object, ...] = ()
+    """What the last release check saw (plan, holdings, pose to the cm): the same again needs no new check."""
 
     # -- what it holds -------------------------------------------------------------------------------------------
     def held(self) -> int:
@@ -97,7 +97,14 @@ class TruckTraffic:
     # -- geometry ------------------------------------------------------------------------------------------------
     def see(self, x: float, y: float, theta: float, now: float) -> None:
         self.pose, self.pose_time = (x, y, theta), now
-        self.body = footprint(self.corners, x, y, theta)
+        self._body = None
+
+    @property
+    def body(self) -> Polygon | None:
+        """The footprint at the last pose (made when first asked for)."""
+        if self._body is None and self.pose is not None:
+            self._body = footprint(self.corners, *self.pose)
+        return self._body
 
     def moved_since_occupancy(self) -> bool:
         if self.pose is None:
@@ -141,11 +148,8 @@ class TruckTraffic:
 
 def covered(table: ResourceTable, body: Polygon, mask: int) -> bool:
     """Whether ``body`` lies within the areas of ``mask``'s resources."""
-    areas = [table.resources[i].area for i in members(mask)]
-    if not areas:
-        return False
-    union = areas[0] if len(areas) == 1 else shapely.union_all(areas)
-    return bool(union.covers(body))
+    union = table.union(mask)
+    return union is not None and bool(union.covers(body))
 
 
 @dataclass

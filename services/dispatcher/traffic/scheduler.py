@@ -443,8 +443,12 @@ class Traffic:
         """Release the steps behind the truck once its body lies within what it still holds."""
         plan = t.plan
         assert plan is not None
-        if t.body is None or now - t.pose_time > POSE_FRESH or t.frozen == "offline":
+        if t.pose is None or now - t.pose_time > POSE_FRESH or t.frozen == "offline":
             return False
+        key = (plan.revision, t.released, t.granted, *(round(v, 2) for v in t.pose))
+        if key == t.release_checked:
+            return False  # nothing moved since the last look: nothing more to release
+        t.release_checked = key
         released, end = t.released, plan.ends[t.granted]
         while released + 1 < end and self._covered(t, plan, released + 1, end):
             released += 1
