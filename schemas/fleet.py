@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from schemas.common import (
     DEFAULT_MAX_AGE,
@@ -38,14 +38,25 @@ class GoalCancel(Message):
 
 
 class MissionStep(Message):
+    """A pose, or (with a site layout) a node or a station of it (then ``x``, ``y``, ``theta`` are not used), and the
+    time to wait there."""
+
     SCHEMA = "forkfleet.MissionStep"
 
-    x: Metres
-    y: Metres
-    theta: Angle
+    x: Metres = 0.0
+    y: Metres = 0.0
+    theta: Angle = 0.0
     tolerance_position: TolerancePosition = 0.05
     tolerance_heading: ToleranceHeading = 0.02
     dwell: float = Field(default=0.0, ge=0.0, le=3600.0, description="s to wait at the pose")
+    node: Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[^\s/]{1,128}$")] | None = None
+    station: Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[^\s/]{1,128}$")] | None = None
+
+    @model_validator(mode="after")
+    def _one_place(self) -> MissionStep:
+        if self.node is not None and self.station is not None:
+            raise ValueError("a mission step is a node or a station, not both")
+        return self
 
 
 class Mission(Message):

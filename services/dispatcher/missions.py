@@ -60,6 +60,9 @@ class MissionDesk:
     def _choose(self, target: str, x: float, y: float) -> str | bytes:
         raise NotImplementedError
 
+    def _route_step(self, goal: Goal, node: str | None, station: str | None) -> bytes:
+        raise NotImplementedError
+
     def later(self, send: Callable[[], object]) -> None:
         raise NotImplementedError
 
@@ -119,7 +122,11 @@ class MissionDesk:
                 info.last_fault = f"mission {run.mission.mission_id}: {error}"
                 self.runtime.health.reject("invalid_mission", info.last_fault)
                 return DispatchReply(stamp=now_ns(), accepted=False, reason=info.last_fault)
-        answer = decode(DispatchReply, self._forward(goal))
+        step = run.mission.steps[run.step]
+        if step.node is not None or step.station is not None:
+            answer = decode(DispatchReply, self._route_step(goal, step.node, step.station))
+        else:
+            answer = decode(DispatchReply, self._forward(goal))
         if not answer.accepted:
             with self._lock:
                 info.mission = None

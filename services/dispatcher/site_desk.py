@@ -9,7 +9,6 @@ service calls it under its lock, with its own clock.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from schemas.traffic import (
     Grant,
@@ -35,14 +34,10 @@ POSE_TO_NODE = 0.5
 """m: a pose goal on a layout is to the node within this of it (else refused, naming the nearest)."""
 
 
-@dataclass(frozen=True)
-class Placed:
-    """Where a request sends a truck: the node, and the heading to arrive in (``None``: the layout's)."""
-
-    vehicle: str
-    node: str
-    heading: float | None
-    answer: Answer
+def wrapped(angle: float) -> float:
+    """``angle`` in (−π, π], as messages carry angles (a layout's π may be written 3.141593)."""
+    value = math.remainder(angle, math.tau)
+    return math.pi if value <= -math.pi else value
 
 
 class SiteDesk:
@@ -141,8 +136,7 @@ class SiteDesk:
         if heading is None:
             theta = self.map.nodes[node].theta
             heading = theta if theta is not None else (self.map.headings(node) or [0.0])[0]
-        wrapped = math.remainder(heading, math.tau)
-        return math.pi if wrapped <= -math.pi else wrapped
+        return wrapped(heading)
 
     def route_time(self, vehicle: str, node: str) -> float | None:
         located = self.traffic.locate(vehicle)
@@ -194,7 +188,10 @@ class SiteDesk:
             stamp=stamp,
             layout=self.site.layout.layoutId,
             vehicle_type=self.vehicle_type,
-            nodes=[LayoutPoint(id=n.id, x=n.x, y=n.y, theta=n.theta) for n in m.nodes.values()],
+            nodes=[
+                LayoutPoint(id=n.id, x=n.x, y=n.y, theta=None if n.theta is None else wrapped(n.theta))
+                for n in m.nodes.values()
+            ],
             edges=[LayoutEdge(id=e.id, start=e.start, end=e.end, reverse=e.reverse) for e in m.edges.values()],
             stations={s: list(nodes) for s, nodes in m.stations.items()},
             parking=list(m.parking),
@@ -205,4 +202,4 @@ class SiteDesk:
         )
 
 
-__all__ = ["NODE_RADIUS", "POSE_TO_NODE", "Placed", "SiteDesk"]
+__all__ = ["NODE_RADIUS", "POSE_TO_NODE", "SiteDesk", "wrapped"]

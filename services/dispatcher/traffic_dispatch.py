@@ -97,6 +97,18 @@ class TrafficDispatch:
         )
         return self._send_route(goal, request.heading)
 
+    def _route_step(self, goal: Goal, node: str | None, station: str | None) -> bytes:
+        """A mission's step to a node or a station of the layout."""
+        desk = self.desk
+        if desk is None:
+            return self._refuse("no_layout", "a mission step to a node or a station needs a site layout (--site)")
+        try:
+            place = PlaceGoal(stamp=goal.stamp, goal_id=goal.goal_id, vehicle=goal.vehicle, node=node, station=station)
+            target = desk.node_of(place)
+        except (KeyError, ValueError) as error:
+            return self._refuse("unknown_place", str(error.args[0]))
+        return self._send_route(goal.model_copy(update={"node": target, "timeout": ROUTE_TIMEOUT}), None)
+
     def _place_vehicle(self, target: str, node: str) -> str | bytes:
         desk = self.desk
         assert desk is not None

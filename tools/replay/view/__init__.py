@@ -8,6 +8,7 @@ from typing import Any
 from tools.replay.view.collect import Fleet, collect
 from tools.replay.view.layout import blueprint
 from tools.replay.view.send import Sender, first_goal
+from tools.replay.view.site import send_site
 
 __all__ = ["Fleet", "blueprint", "collect", "send"]
 
@@ -22,4 +23,5 @@ def send(fleet: Fleet, recording: Any, root: str = "fleet") -> int:
     for _, truck in sorted(fleet.trucks.items()):
         origin = first_goal(truck.get("goal_status"))
         sender.truck(truck, origin if origin is not None else (min(starts) if starts else None))
+    send_site(fleet, sender)
     return sender.rows

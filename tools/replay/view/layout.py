@@ -47,7 +47,9 @@ def map_view(fleet: Fleet, root: str) -> Any:
     x_min, x_max, y_min, y_max = map_bounds(fleet)
     cx, cy = (x_min + x_max) / 2, (y_min + y_max) / 2
     extent = max(x_max - x_min, (y_max - y_min) * 1.3, 4.0) + 5.0
-    contents = [f"+ /{root}/{v}/{part}/**" for v in fleet.vehicles() for part in ("pose", "path", "truth", "goal")]
+    parts = ("pose", "path", "truth", "goal", "grant")
+    contents = [f"+ /{root}/{v}/{part}/**" for v in fleet.vehicles() for part in parts]
+    contents += [f"+ /{root}/_/site/**"]
     return rrb.Spatial3DView(
         origin=f"/{root}",
         name="map (x east, y north; 1 m grid)",
