@@ -268,9 +268,10 @@ def test_a_mission_step_and_a_goal_share_their_tolerances() -> None:
     """A step valid as a mission step is valid as a goal (a mission can never crash the dispatcher mid-way)."""
     step = MissionStep.model_json_schema()["properties"]
     goal = Goal.model_json_schema()["properties"]
-    for name in ("tolerance_position", "tolerance_heading", "x", "y", "theta"):
-        assert {k: v for k, v in step[name].items() if k != "title"} == {
-            k: v for k, v in goal[name].items() if k != "title"
+    for name in ("tolerance_position", "tolerance_heading", "x", "y", "theta", "node"):
+        # (a step's pose has defaults: a step to a node or a station does not use it)
+        assert {k: v for k, v in step[name].items() if k not in ("title", "default")} == {
+            k: v for k, v in goal[name].items() if k not in ("title", "default")
         }, name
 
 

@@ -128,3 +128,13 @@ def test_the_floor_watch_bumps_trucks_that_touch_and_sets_the_field_of_one_drivi
         assert c.plc.field_violated and watch.counts["field_stops"] == 1
     finally:
         fleet.loop.stop()
+
+
+def test_a_vda5050_state_says_why_traffic_control_holds_the_truck() -> None:
+    from services.vda5050.report import TruckView, information
+
+    view = TruckView(battery=80.0)
+    assert information(view) == []
+    view.traffic = "waiting at M03 for forklift-2 (e-stopped)"
+    (info,) = information(view)
+    assert info.infoType == "trafficWait" and info.infoDescription == "waiting at M03 for forklift-2 (e-stopped)"

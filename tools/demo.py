@@ -4,10 +4,13 @@ Examples::
 
     forkfleet demo                     # writes demo-out/
     forkfleet demo --out /tmp/demo --controller-2 global
+    forkfleet demo --site deploy/sites/warehouse.site.json    # two trucks to two stations, under traffic control
 
 Truck 1 drives the paper's experiment (from (−5.47, 2.19, −1.414) to the origin); truck 2 gets a goal behind
-it. Every topic is recorded to MCAP, the recording is converted to ``demo.rrd`` (open it with ``rerun``), and a
-summary of final errors is printed, measured on the simulator's ground truth.
+it. With ``--site``, the trucks start in the site's parking and go to two stations of one aisle, along the same
+main aisle: traffic control grants them their routes in turn. Every topic is recorded to MCAP, the recording is
+converted to ``demo.rrd`` (open it with ``rerun``), and a summary of final errors is printed, measured on the
+simulator's ground truth.
 """
 
 from __future__ import annotations
@@ -23,8 +26,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from schemas import DispatchReply, Goal, GoalStatus, MessageRejected, decode, now_ns
-from schemas.keys import DISPATCH_GOAL
+from schemas import DispatchReply, Goal, GoalStatus, MessageRejected, PlaceGoal, decode, now_ns
+from schemas.keys import DISPATCH_GOAL, DISPATCH_PLACE
 from services.common.numeric import wrap_angle
 from services.common.zenoh_config import client_config, free_port
 from tools.replay.read import ReadReport, read_files
@@ -46,7 +49,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         default="robust",
         help="controller for truck 2 (default robust: the paper's law cannot reverse onto a goal behind)",
     )
-    parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the goals")
+    parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the goals (150 with --site)")
+    parser.add_argument("--site", type=Path, help="a site file with a layout: the trucks go to two of its stations")
     parser.add_argument(
         "--secure", action="store_true", help="the whole demo secured: mutual TLS and the ACL (certificates in OUT)"
     )
@@ -71,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
         old.unlink()
     security = (out / "security").resolve() if args.secure else None
     router = f"{'tls' if security else 'tcp'}/127.0.0.1:{free_port()}"
+    site = _demo_site(args.site, out, router) if args.site else None
+    timeout = max(args.timeout, 150.0) if site else args.timeout
     up_log = (out / "up.log").open("wb")
     up = subprocess.Popen(
         [
@@ -85,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
             "--logs",
             str(out / "logs"),
             *(["--secure", str(security)] if security else []),
+            *(["--site", str(site)] if site else []),
         ],
         stdout=up_log,
         stderr=subprocess.STDOUT,
@@ -112,7 +119,10 @@ def run(args: argparse.Namespace) -> int:
                     finals[status.vehicle] = status
 
             sub = session.declare_subscriber("fleet/*/goal/status", on_status)
-            for vehicle, ((x, y, theta), text) in GOALS.items():
+            if site is not None:
+                time.sleep(2.0)  # the trucks' first poses at the dispatcher
+                _station_goals(session, controllers, timeout)
+            for vehicle, ((x, y, theta), text) in ({} if site else GOALS).items():
                 goal = Goal(
                     stamp=now_ns(),
                     goal_id=f"demo-{vehicle}",
@@ -123,13 +133,13 @@ def run(args: argparse.Namespace) -> int:
                     tolerance_position=0.05,
                     tolerance_heading=0.05,
                     controller=controllers[vehicle],
-                    timeout=args.timeout,
+                    timeout=timeout,
                 )
                 replies = [r.ok for r in session.get(DISPATCH_GOAL.key("_"), payload=goal.to_json(), timeout=5) if r.ok]
                 answer = decode(DispatchReply, replies[0].payload.to_bytes()) if replies else None
                 state = "accepted" if answer and answer.accepted else f"refused: {answer.reason if answer else '?'}"
                 print(f"{vehicle}: goal ({x:g}, {y:g}, {theta:g}) — {text}, {controllers[vehicle]} controller: {state}")
-            end = time.monotonic() + args.timeout + 10
+            end = time.monotonic() + timeout + 10
             while len(finals) < len(GOALS) and time.monotonic() < end:
                 time.sleep(0.5)
             time.sleep(1.5)  # a last second of settled data in the recording
@@ -166,6 +176,34 @@ def run(args: argparse.Namespace) -> int:
     return 0 if complete and files and rrd.is_file() else 1
 
 
+STATIONS = {"forklift-1": "S-C1", "forklift-2": "S-C2"}
+"""With ``--site``: two stations of one aisle, reached along the same main aisle."""
+
+
+def _demo_site(site: Path, out: Path, router: str) -> Path:
+    """The site file for the demo: two trucks, the demo's router, the layout found from where it is."""
+    data = json.loads(site.read_text())
+    data |= {"vehicles": list(GOALS), "router": router, "layout": str((site.parent / data["layout"]).resolve())}
+    data.pop("base_port", None)
+    path = out / "site.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def _station_goals(session: Any, controllers: dict[str, str], timeout: float) -> None:
+    for vehicle, station in STATIONS.items():
+        goal = PlaceGoal(stamp=now_ns(), goal_id=f"demo-{vehicle}", vehicle=vehicle, station=station,
+                         tolerance_position=0.05, tolerance_heading=0.05, controller=controllers[vehicle])  # fmt: skip
+        replies = [r.ok for r in session.get(DISPATCH_PLACE.key("_"), payload=goal.to_json(), timeout=5) if r.ok]
+        answer = decode(DispatchReply, replies[0].payload.to_bytes()) if replies else None
+        state = (
+            f"accepted ({answer.reason})"
+            if answer and answer.accepted
+            else f"refused: {answer.reason if answer else '?'}"
+        )
+        print(f"{vehicle}: to station {station}, {controllers[vehicle]} controller: {state}")
+
+
 def summarize(files: list[Path], finals: dict[str, GoalStatus]) -> dict[str, Any]:
     """Final errors from the recorded ground truth (the last truth pose of each truck)."""
     last_truth: dict[str, tuple[float, float, float]] = {}
@@ -175,9 +213,12 @@ def summarize(files: list[Path], finals: dict[str, GoalStatus]) -> dict[str, Any
             data = json.loads(record.data)
             last_truth[record.topic.split("/")[1]] = (data["x"], data["y"], data["theta"])
     vehicles: dict[str, Any] = {}
-    for vehicle, ((x, y, theta), _) in GOALS.items():
+    for vehicle, (planned, _) in GOALS.items():
         final = finals.get(vehicle)
         truth = last_truth.get(vehicle)
+        x, y, theta = planned
+        if final is not None and final.goal_x is not None and final.goal_y is not None and final.goal_theta is not None:
+            x, y, theta = final.goal_x, final.goal_y, final.goal_theta  # the goal as driven (a station's node)
         vehicles[vehicle] = {
             "goal": f"({x:g}, {y:g}, {theta:g})",
             "state": final.state if final else "unfinished",

@@ -25,7 +25,8 @@ from schemas import (
     Pose2D,
     now_ns,
 )
-from schemas.keys import ALIVE, FEEDBACK, GOAL_STATUS, POSE, VDA5050, match_key
+from schemas.keys import ALIVE, FEEDBACK, GOAL_STATUS, POSE, TRAFFIC, VDA5050, match_key
+from schemas.traffic import TrafficView
 from schemas.vda5050 import (
     MAX_FRAME,
     Connection,
@@ -66,6 +67,7 @@ class Gateway(Inbox, Driving):
         rt.subscribe(POSE, self.on_pose, vehicle="*")
         rt.subscribe(FEEDBACK, self.on_feedback, vehicle="*")
         rt.subscribe(GOAL_STATUS, self.on_goal_status, vehicle="*")
+        rt.subscribe(TRAFFIC, self.on_traffic, vehicle="_")
         rt.run_sends(self._outbox, "vda5050-sender")
         rt.announce()
         log.info("vda5050 gateway on %s, interface %s", self.settings.broker.describe(), self.settings.interface)
@@ -196,7 +198,17 @@ class Gateway(Inbox, Driving):
                 view.estop_button = message.status.estop
                 view.plc_faults = tuple(message.faults)
                 view.battery = message.battery
+                view.field_violated = message.status.field_violated
                 self._event(truck, view.feedback_time)
+
+    def on_traffic(self, message: Message, key: str) -> None:
+        """What traffic control says of each truck: its state tells the master why it waits."""
+        assert isinstance(message, TrafficView)
+        with self._lock:
+            for row in message.trucks:
+                truck = self.trucks.get(row.vehicle)
+                if truck is not None:
+                    truck.view.traffic = row.state if row.waiting_for or row.state.startswith("waiting") else ""
 
     # -- periodic work -------------------------------------------------------------------------------------
     def tick(self) -> None:

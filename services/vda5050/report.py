@@ -57,6 +57,10 @@ class TruckView:
     battery: float | None = None
     """State of charge (%) from the plc's feedback, where its PLC reports one."""
     alive: set[str] = field(default_factory=set)
+    field_violated: bool = False
+    """The safety scanner's protective field (the plc's status)."""
+    traffic: str = ""
+    """Why traffic control holds the truck (``waiting for forklift-2 at N7``), from the dispatcher's view."""
 
     def position_known(self, now: float) -> bool:
         return self.pose is not None and now - self.pose_time <= POSE_FRESH
@@ -113,6 +117,14 @@ def live_errors(view: TruckView, now: float) -> list[VdaError]:
     return out
 
 
+def information(view: TruckView) -> list[Information]:
+    out = [BATTERY_NOT_MEASURED] if view.battery is None else []
+    if view.traffic:
+        out.append(Information.model_construct(infoType="trafficWait", infoReferences=[],
+                                               infoDescription=view.traffic[:256], infoLevel="INFO"))  # fmt: skip
+    return out
+
+
 def build_state(
     book: OrderBook,
     view: TruckView,
@@ -145,8 +157,8 @@ def build_state(
         else BatteryState.model_construct(batteryCharge=view.battery, charging=False),
         "operatingMode": "AUTOMATIC",
         "errors": [*order_errors, *live_errors(view, now)],
-        "information": [BATTERY_NOT_MEASURED] if view.battery is None else [],
-        "safetyState": SafetyState.model_construct(eStop=view.estop(now), fieldViolation=False),
+        "information": information(view),
+        "safetyState": SafetyState.model_construct(eStop=view.estop(now), fieldViolation=view.field_violated),
     }
     return State.model_construct(**values)
 

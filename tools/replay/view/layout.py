@@ -36,6 +36,12 @@ def map_bounds(fleet: Fleet) -> tuple[float, float, float, float]:
             if pose is not None:
                 xs.append(pose[0])
                 ys.append(pose[1])
+    fleet_wide = fleet.trucks.get("_")
+    site = fleet_wide.get("site") if fleet_wide is not None else None
+    if site is not None and site.rows:  # the whole layout in view
+        nodes = site.rows[-1].get("nodes", [])
+        xs += [float(n["x"]) for n in nodes]
+        ys += [float(n["y"]) for n in nodes]
     if not xs:
         return -5.0, 5.0, -5.0, 5.0
     return min(xs), max(xs), min(ys), max(ys)
