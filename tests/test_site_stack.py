@@ -106,3 +106,19 @@ def test_two_trucks_share_the_warehouse_under_traffic_control(tmp_path: Path) ->
         b = footprint(corners, float(q["x"]), float(q["y"]), float(q["theta"]))
         least = min(least, a.distance(b))
     assert least >= site.get("traffic", {}).get("clearance", 0.3) - 0.05, least
+    # The report and the replay of the run draw its traffic.
+    files = sorted(str(p) for p in (tmp_path / "rec").glob("*.mcap"))
+    report = subprocess.run([sys.executable, "-m", "tools.cli", "report", *files, "--out", str(tmp_path / "report")],
+                            capture_output=True, text=True, check=False)  # fmt: skip
+    assert report.returncode == 0, report.stderr
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "## Traffic (layout warehouse)" in text and "- collisions: **0**" in text
+    assert "| forklift-2 |" in text and (tmp_path / "report" / "traffic.png").is_file()
+    rrd = tmp_path / "run.rrd"
+    replay = subprocess.run([sys.executable, "-m", "tools.cli", "replay", *files, "--save", str(rrd)],
+                            capture_output=True, text=True, check=False)  # fmt: skip
+    assert replay.returncode == 0, replay.stderr
+    printed = subprocess.run([sys.executable, "-m", "rerun", "rrd", "print", str(rrd)], capture_output=True,
+                             text=True, check=False)  # fmt: skip
+    assert "/fleet/_/site/edges" in printed.stdout and "/fleet/_/site/keep_out" in printed.stdout
+    assert "/fleet/forklift-2/grant" in printed.stdout

@@ -10,7 +10,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from schemas import ActuatorFeedback, GoalStatus, MessageRejected, decode
+from schemas import (
+    ActuatorFeedback,
+    Collision,
+    GoalStatus,
+    Grant,
+    Message,
+    MessageRejected,
+    SiteLayout,
+    TrafficEvent,
+    decode,
+)
 from schemas.keys import match_key
 from schemas.vehicle import PAPER_TRUCK
 from tools.replay.merge import merged_records
@@ -56,6 +66,17 @@ class GoalRun:
 
 
 @dataclass
+class Traffic:
+    """What a site's run recorded of its traffic: the layout, collisions and field stops, traffic control's
+    events, and each truck's grants (time, reason it was not granted further, steps granted, steps)."""
+
+    site: SiteLayout | None = None
+    collisions: list[tuple[float, Collision]] = field(default_factory=list)
+    events: list[tuple[float, TrafficEvent]] = field(default_factory=list)
+    grants: dict[str, list[tuple[float, str, int, int]]] = field(default_factory=dict)
+
+
+@dataclass
 class Recording:
     series: dict[str, dict[str, Series]]
     """vehicle → topic name → series."""
@@ -64,6 +85,7 @@ class Recording:
     faults: dict[str, list[tuple[float, str]]]
     wheelbase: float = PAPER_TRUCK.geometry.wheelbase
     """The truck's l (the default profile's unless the reader is told the truck's profile)."""
+    traffic: Traffic = field(default_factory=Traffic)
 
     def vehicle(self, vehicle: str, name: str) -> Series | None:
         return self.series.get(vehicle, {}).get(name)
@@ -74,11 +96,17 @@ def load(paths: list[Path], root: str = "fleet") -> Recording:
     statuses: list[dict[str, Any]] = []
     faults: dict[str, list[tuple[float, str]]] = defaultdict(list)
     report = ReadReport()
+    traffic = Traffic()
     for record in merged_records(paths, report, root):
         found = match_key(record.topic, root)
-        if found is None or found.vehicle == "_" or found.spec.model is None:
+        if found is None or found.spec.model is None:
             continue
         name = found.spec.name
+        if name in TRAFFIC_TOPICS:
+            _traffic(traffic, found.vehicle, found.spec.model, record.data, record.publish_time / 1e9, report)
+            continue
+        if found.vehicle == "_":
+            continue
         if name not in SERIES_FIELDS and name != "goal_status":
             continue
         try:  # every payload is validated: a recording is evidence, not trusted input
@@ -102,7 +130,26 @@ def load(paths: list[Path], root: str = "fleet") -> Recording:
         matrix = np.array([s[1] for s in samples])
         values = {f: matrix[:, i] for i, f in enumerate(SERIES_FIELDS[name])}
         series[vehicle][name] = Series(times, values, {"mode": [s[2] for s in samples]})
-    return Recording(dict(series), goals_from(statuses), report, dict(faults))
+    return Recording(dict(series), goals_from(statuses), report, dict(faults), traffic=traffic)
+
+
+TRAFFIC_TOPICS = frozenset({"site", "collision", "traffic_event", "grant"})
+
+
+def _traffic(traffic: Traffic, vehicle: str, model: type[Message], data: bytes, t: float, report: ReadReport) -> None:
+    try:  # validated like every other payload
+        message = decode(model, data)
+    except MessageRejected:
+        report.unusable += 1
+        return
+    if isinstance(message, SiteLayout):
+        traffic.site = message
+    elif isinstance(message, Collision):
+        traffic.collisions.append((t, message))
+    elif isinstance(message, TrafficEvent):
+        traffic.events.append((t, message))
+    elif isinstance(message, Grant):
+        traffic.grants.setdefault(vehicle, []).append((t, message.reason, message.granted, len(message.steps)))
 
 
 def goals_from(statuses: list[dict[str, Any]]) -> list[GoalRun]:

@@ -1,5 +1,6 @@
 """``forkfleet report``: per goal of a recording — final error, time to goal, overshoot, mode switches,
-steering activity at rest, faults — as Markdown and JSON, with PNG plots.
+steering activity at rest, faults — as Markdown and JSON, with PNG plots; for a run on a site, its traffic too
+(collisions, field stops, traffic control's events, time waiting for grants, the layout with every path).
 
 Examples::
 
@@ -22,6 +23,7 @@ from services.common.numeric import wrap_angle
 from tools.analysis import GoalRun, Recording, load
 from tools.args import report_missing_files
 from tools.report_figure import plot_goal
+from tools.report_traffic import plot_traffic, traffic_markdown, traffic_summary
 
 REST_WINDOW = 10.0
 """Seconds after success over which steering activity at rest is summed."""
@@ -121,10 +123,15 @@ def run(args: argparse.Namespace) -> int:
         plot_goal(rec, run_, args.out / name)
         row["plot"] = name
         rows.append(row)
-    summary = {"goals": rows, "recording": rec.report.describe(), "merged": rec.report.merge_lines}
+    traffic = traffic_summary(rec)
+    summary = {"goals": rows, "recording": rec.report.describe(), "merged": rec.report.merge_lines, "traffic": traffic}
+    text = markdown(rows, rec)
+    if traffic is not None:
+        plot_traffic(rec, args.out / "traffic.png")
+        text += traffic_markdown(traffic) + "\n![the layout and the trucks' paths](traffic.png)\n"
     (args.out / "report.json").write_text(json.dumps(summary, indent=2))
-    (args.out / "report.md").write_text(markdown(rows, rec))
-    print(markdown(rows, rec))
+    (args.out / "report.md").write_text(text)
+    print(text)
     print(f"written: {args.out / 'report.md'}, {args.out / 'report.json'} and {len(rows)} plot(s)")
     return 0
 
