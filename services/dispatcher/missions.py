@@ -5,14 +5,12 @@ step reconciled with what the truck holds, a handed-on goal canceled on it). Mix
 from __future__ import annotations
 
 import logging
-import threading
-from collections.abc import Callable
 from typing import Any
 
-from schemas import DispatchReply, Goal, GoalCancel, GoalReply, Message, Mission, decode, now_ns
+from schemas import DispatchReply, GoalCancel, GoalReply, Mission, decode, now_ns
 from schemas.keys import GOAL_CANCEL
-from services.common.runtime import ServiceRuntime
-from services.dispatcher.fleet import FleetState, MissionRun, VehicleInfo
+from services.dispatcher.fleet import MissionRun, VehicleInfo
+from services.dispatcher.parts import DispatcherParts
 
 log = logging.getLogger(__name__)
 FORWARD_TIMEOUT = 5.0
@@ -37,34 +35,8 @@ def reply(accepted: bool, reason: str = "", **fields: Any) -> bytes:
     return DispatchReply(stamp=now_ns(), accepted=accepted, reason=reason, **fields).to_json()
 
 
-class MissionDesk:
+class MissionDesk(DispatcherParts):
     """The mission half of the dispatcher: it calls the service's forwarding, querying and refusing."""
-
-    runtime: ServiceRuntime
-    fleet: FleetState
-    clock: Callable[[], float]
-    _lock: threading.RLock
-
-    def _forward(self, goal: Goal) -> bytes:
-        raise NotImplementedError
-
-    def _query(self, key: str, payload: bytes, model: type[GoalReply], timeout: float) -> GoalReply | None:
-        raise NotImplementedError
-
-    def _refuse(self, counter: str, text: str, **fields: Any) -> bytes:
-        raise NotImplementedError
-
-    def _decode(self, model: type[Message], payload: bytes, waited: float, what: str) -> Message | bytes:
-        raise NotImplementedError
-
-    def _choose(self, target: str, x: float, y: float) -> str | bytes:
-        raise NotImplementedError
-
-    def _route_step(self, goal: Goal, node: str | None, station: str | None) -> bytes:
-        raise NotImplementedError
-
-    def later(self, send: Callable[[], object]) -> None:
-        raise NotImplementedError
 
     def _reconcile(self, info: VehicleInfo, now: float) -> tuple[bool, str | None]:
         """Under the lock, each tick of a truck that is online: whether its mission's step must be sent again (its

@@ -7,8 +7,6 @@ Mixed into ``DispatcherService``."""
 from __future__ import annotations
 
 import logging
-import threading
-from collections.abc import Callable
 from functools import partial
 from typing import Any
 
@@ -18,11 +16,9 @@ from schemas import DispatchReply, Goal, Message, PlaceGoal, decode, now_ns
 from schemas.common import FLEET_WIDE
 from schemas.keys import GRANT, SITE, TRAFFIC, TRAFFIC_EVENT
 from schemas.vehicle import PAPER_TRUCK
-from services.common.runtime import ServiceRuntime
 from services.common.site.geometry import footprint, outline
-from services.dispatcher.estops import HeldEStops
-from services.dispatcher.fleet import FleetState
 from services.dispatcher.missions import reply
+from services.dispatcher.parts import DispatcherParts
 from services.dispatcher.site_desk import SiteDesk
 from services.dispatcher.traffic.scheduler import POSE_FRESH
 
@@ -35,28 +31,8 @@ ROUTE_TIMEOUT = 3600.0
 """s a route goal may take on its truck (waiting for others included; the dispatcher sees every wait)."""
 
 
-class TrafficDispatch:
-    runtime: ServiceRuntime
-    fleet: FleetState
-    clock: Callable[[], float]
-    estops: HeldEStops
-    _lock: threading.RLock
+class TrafficDispatch(DispatcherParts):
     desk: SiteDesk | None
-
-    def _forward(self, goal: Goal) -> bytes:
-        raise NotImplementedError
-
-    def _refuse(self, counter: str, text: str, **fields: Any) -> bytes:
-        raise NotImplementedError
-
-    def _decode(self, model: type[Message], payload: bytes, waited: float, what: str) -> Message | bytes:
-        raise NotImplementedError
-
-    def _choose(self, target: str, x: float, y: float) -> str | bytes:
-        raise NotImplementedError
-
-    def later(self, send: Callable[[], object]) -> None:
-        raise NotImplementedError
 
     def _traffic_init(self) -> None:
         self._grants_at = -1e9

@@ -58,11 +58,13 @@ class Resource:
     """The swept footprint itself."""
     area: Polygon
     """``core`` grown by the margin: what the truck holding it may cover."""
+    part: tuple[int, int] = (0, 1)
+    """An edge resource's part and the edge's number of parts."""
 
     @property
     def label(self) -> str:
         if self.kind == "edge":
-            return f"edge {self.id}"
+            return f"edge {self.id}" + (f" ({self.part[0] + 1}/{self.part[1]})" if self.part[1] > 1 else "")
         if self.kind == "turn":
             return f"{self.id} (turning)"
         return self.id
@@ -191,7 +193,9 @@ class ResourceTable:
                     self._turns[(vehicle_type, node)] = self._add("turn", node, vehicle_type, sweep)
             for edge in site_map.edges:
                 parts = edge_parts(site_map, edge, corners)
-                self._edges[(vehicle_type, edge)] = tuple(self._add("edge", edge, vehicle_type, p) for p in parts)
+                self._edges[(vehicle_type, edge)] = tuple(
+                    self._add("edge", edge, vehicle_type, p, part=(k, len(parts))) for k, p in enumerate(parts)
+                )
         self._tree = STRtree([r.area for r in self.resources])
         self.conflicts = self._conflicts(settings.clearance)
         self._unions: dict[int, Polygon] = {}
@@ -211,10 +215,13 @@ class ResourceTable:
         self._unions[mask] = union
         return union
 
-    def _add(self, kind: Kind, rid: str, vehicle_type: str, core: Polygon, heading: float | None = None) -> int:
+    def _add(
+        self, kind: Kind, rid: str, vehicle_type: str, core: Polygon, heading: float | None = None,
+        part: tuple[int, int] = (0, 1),
+    ) -> int:  # fmt: skip
         index = len(self.resources)
         area = grown(core, self.settings.margin)
-        self.resources.append(Resource(index, kind, rid, vehicle_type, heading, core, area))
+        self.resources.append(Resource(index, kind, rid, vehicle_type, heading, core, area, part))
         return index
 
     def _conflicts(self, clearance: float) -> list[int]:
