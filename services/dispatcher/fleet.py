@@ -84,6 +84,8 @@ class VehicleInfo:
     error_heading: float | None = None
     last_fault: str = ""
     estop_holds: list[str] = field(default_factory=list)
+    plc_faults: tuple[str, ...] = ()
+    """What the plc's latest feedback says is wrong (a drive or steer fault, a tripped watchdog)."""
     queue: deque[Goal] = field(default_factory=deque)
     sending: bool = False
     """A goal from the queue is on its way to the truck (the next is sent once it is answered)."""

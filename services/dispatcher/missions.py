@@ -98,7 +98,7 @@ class MissionDesk(DispatcherParts):
         if step.node is not None or step.station is not None:
             answer = decode(DispatchReply, self._route_step(goal, step.node, step.station))
         else:
-            answer = decode(DispatchReply, self._forward(goal))
+            answer = decode(DispatchReply, self._send_goal(goal))
         if not answer.accepted:
             with self._lock:
                 info.mission = None

@@ -23,6 +23,9 @@ class DispatcherParts:
     def _forward(self, goal: Goal) -> bytes:
         raise NotImplementedError
 
+    def _send_goal(self, goal: Goal) -> bytes:
+        raise NotImplementedError
+
     def _query(self, key: str, payload: bytes, model: type[GoalReply], timeout: float) -> GoalReply | None:
         raise NotImplementedError
 

@@ -106,7 +106,7 @@ class DispatcherService(TrafficDispatch, MissionDesk):
 
     def _send_queued(self, goal: Goal) -> None:
         try:
-            self._forward(goal)
+            self._send_goal(goal)
         finally:
             with self._lock:
                 self.fleet.get(goal.vehicle).sending = False
@@ -174,6 +174,9 @@ class DispatcherService(TrafficDispatch, MissionDesk):
         with self._lock:
             if (info := self._vehicle(key, message.vehicle)) is not None:
                 info.estop_holds = list(message.estop_holds)
+                info.plc_faults = tuple(
+                    f for f in message.faults if f in ("drive_fault", "steer_fault", "watchdog_tripped")
+                )
                 if message.faults:
                     info.last_fault = "plc: " + ", ".join(message.faults)
 
@@ -222,16 +225,8 @@ class DispatcherService(TrafficDispatch, MissionDesk):
         if isinstance(goal, bytes):
             return goal
         assert isinstance(goal, Goal)
-        if self.desk is not None and goal.queue == "replace":
-            if goal.vehicle == "any":
-                return self._refuse("invalid_request", "with a site layout, send 'any' truck to a station (--station)")
-            with self._lock:
-                vehicle = self._choose(goal.vehicle, goal.x, goal.y)
-            if isinstance(vehicle, bytes):
-                return vehicle
-            routed = self.route_pose_goal(goal)
-            assert routed is not None
-            return routed
+        if self.desk is not None and goal.vehicle == "any":
+            return self._refuse("invalid_request", "with a site layout, send 'any' truck to a station (--station)")
         if goal.node is not None and self.desk is None:
             goal = goal.model_copy(update={"node": None})  # free space: a node's name means nothing here
         with self._lock:
@@ -251,7 +246,12 @@ class DispatcherService(TrafficDispatch, MissionDesk):
             if goal.queue == "replace":
                 info.queue.clear()
                 info.mission = None
-        return self._forward(goal.model_copy(update={"vehicle": vehicle}))
+        return self._send_goal(goal.model_copy(update={"vehicle": vehicle}))
+
+    def _send_goal(self, goal: Goal) -> bytes:
+        """To its truck: straight (free space), or with a site layout routed to the node it is on."""
+        routed = self.route_pose_goal(goal)
+        return routed if routed is not None else self._forward(goal)
 
     def _choose(self, target: str, x: float, y: float) -> str | bytes:
         held = self.estops.held()

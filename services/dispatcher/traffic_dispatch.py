@@ -163,7 +163,8 @@ class TrafficDispatch(DispatcherParts):
                     continue
                 stale = now - info.pose_time > POSE_FRESH
                 stopped = vehicle in held or bool(info.estop_holds)
-                desk.freeze(vehicle, "offline" if not info.online or stale else "e-stopped" if stopped else None)
+                faulted = f"faulted ({', '.join(info.plc_faults)})" if info.plc_faults else None
+                desk.freeze(vehicle, "offline" if not info.online or stale else "e-stopped" if stopped else faulted)
             result = desk.traffic.tick(now)
             repeat = now - self._grants_at >= GRANT_REPEAT
             if repeat:
