@@ -190,6 +190,8 @@ class FloorSim:
             node = self.map.stations[station][0]
             if here is not None and here[0] == node:
                 continue  # not a task for the truck already there
+            if self.config.traffic and not self._takeable(station, here):
+                continue  # another's destination, or a truck stands there: a task for later
             if self.config.traffic:
                 answer = self.traffic.request(truck.name, Destination(node, goal=task_id), now)
                 if not answer.accepted:

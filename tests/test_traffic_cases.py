@@ -147,3 +147,35 @@ def test_a_truck_whose_wifi_drops_mid_route_stops_at_the_end_of_its_grant() -> N
 
 def _destination(node: str) -> Destination:
     return Destination(node, goal="probe")
+
+
+def test_a_free_truck_takes_no_task_whose_station_another_truck_stands_on() -> None:
+    """Tasks to a station a truck stands on (docked, or waiting there to set off) are left for later: trucks
+    each waiting for the next one's station, round a cycle, would otherwise all wait for ever."""
+    site = reference({"forklift-1": "P3", "forklift-2": "B3D"})
+    sim = FloorSim(FloorConfig(site, trucks=2, duration=1.0))
+    sim.traffic.observe("forklift-1", *_pose(sim, "P3"), 0.0)
+    sim.traffic.observe("forklift-2", *_pose(sim, "B3D"), 0.0)
+    sim.queue.extend([("task-a", "S-B3"), ("task-b", "S-C1")])
+    sim._tasks = 1000  # the stream's own tasks come after these two
+    first = sim.trucks[0]
+    sim._dispatch(first, 0, 0.0)
+    assert (first.task, first.node) == ("task-b", sim.map.stations["S-C1"][0])
+    assert sim.queue[0][0] == "task-a"  # still there, for when forklift-2 has left
+
+
+def test_a_truck_standing_with_a_task_is_named_as_waiting_to_set_off_not_as_idle() -> None:
+    site = reference({"forklift-1": "P3", "forklift-2": "B3D"})
+    sim = FloorSim(FloorConfig(site, trucks=2, duration=1.0))
+    for name, node in (("forklift-1", "P3"), ("forklift-2", "B3D")):
+        sim.traffic.observe(name, *_pose(sim, node), 0.0)
+    sim.traffic.trucks["forklift-2"].pending = _destination("P3")
+    said = sim.traffic._blocked_reason(("forklift-2",))
+    assert said == "waiting for forklift-2 (standing, waiting to set off for P3)"
+    sim.traffic.trucks["forklift-2"].pending = None
+    assert sim.traffic._blocked_reason(("forklift-2",)) == "waiting for forklift-2 (standing idle)"
+
+
+def _pose(sim: FloorSim, node: str) -> tuple[float, float, float]:
+    n = sim.map.nodes[node]
+    return n.x, n.y, n.theta if n.theta is not None else sim.map.headings(node)[0]

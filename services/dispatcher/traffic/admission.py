@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import networkx as nx
+
 from services.common.site.layout import MapEdge
 from services.common.site.routes import NoRoute, Route
 from services.dispatcher.traffic.fleet import Destination, TruckTraffic
@@ -132,6 +134,20 @@ class Admission(TrafficState):
         if len(group) < 2 or now < self._joint_at:
             return []
         self._joint_at = now + RETRY
+        # The cycles of waits first (each is what no one of its trucks can start alone), then the whole group.
+        graph = nx.DiGraph((t.truck, o) for t in group for o in t.wait.trucks if o in waiting)  # type: ignore[union-attr]
+        cycles = sorted((sorted(c) for c in nx.strongly_connected_components(graph) if len(c) > 1), key=len)
+        by_name = {t.truck: t for t in group}
+        candidates = [[by_name[n] for n in c if n in by_name] for c in cycles]
+        if not candidates or len(candidates[-1]) < len(group):
+            candidates.append(group)
+        for candidate in candidates:
+            admitted = self._try_jointly(candidate) if len(candidate) > 1 else []
+            if admitted:
+                return admitted
+        return []
+
+    def _try_jointly(self, group: list[TruckTraffic]) -> list[str]:
         plans = self._joint_plans(group)
         for yielding in (None, *group):
             if plans is None:

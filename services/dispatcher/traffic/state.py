@@ -147,8 +147,14 @@ class TrafficState:
     def _blocked_reason(self, trucks: tuple[str, ...]) -> str:
         if not trucks:
             return "waiting for a truck in the way"
-        parts = [f"{o} ({self.trucks[o].frozen or 'standing idle'})" for o in trucks]
+        parts = [f"{o} ({self._standing_why(o)})" for o in trucks]
         return f"waiting for {', '.join(parts)}"
+
+    def _standing_why(self, truck: str) -> str:
+        t = self.trucks[truck]
+        if t.frozen:
+            return t.frozen
+        return f"standing, waiting to set off for {t.pending.node}" if t.pending is not None else "standing idle"
 
     def _movers(self) -> list[tuple[Mover, int]]:
         """Every truck with a plan that can move, and what it holds now (as conflicts)."""
