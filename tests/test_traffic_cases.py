@@ -149,6 +149,17 @@ def _destination(node: str) -> Destination:
     return Destination(node, goal="probe")
 
 
+def test_two_trucks_swapping_stations_one_moves_off_to_park_first() -> None:
+    """Each stands where the other is going: neither can set off alone, and no order of their plain routes
+    works (the first to go would wait in front of the other's dock). One is sent by way of a free parking place
+    and waits there until its station is free."""
+    site = reference({"forklift-1": "B3D", "forklift-2": "C1D"})
+    sim, result = run(site, {"forklift-1": ("S-C1",), "forklift-2": ("S-B3",)}, 240.0)
+    assert_apart(sim, result)
+    assert arrived(result, "forklift-1") == ["C1D"] and arrived(result, "forklift-2") == ["B3D"]
+    assert sim.traffic.ledger.counters["staged"] == 1
+
+
 def test_a_free_truck_takes_no_task_whose_station_another_truck_stands_on() -> None:
     """Tasks to a station a truck stands on (docked, or waiting there to set off) are left for later: trucks
     each waiting for the next one's station, round a cycle, would otherwise all wait for ever."""

@@ -3,12 +3,14 @@ kept waiting with the reason; trucks that wait only for each other admitted toge
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+import math
+from collections.abc import Callable, Iterator
 
 import networkx as nx
 
 from services.common.site.layout import MapEdge
-from services.common.site.routes import NoRoute, Route
+from services.common.site.routes import NoRoute, Route, RouteStep
 from services.dispatcher.traffic.fleet import Destination, TruckTraffic
 from services.dispatcher.traffic.plan import Plan, make_plan
 from services.dispatcher.traffic.state import JOINT_DETOUR, NODE_RADIUS, RETRY, Answer, TrafficState, mover
@@ -148,18 +150,10 @@ class Admission(TrafficState):
         return []
 
     def _try_jointly(self, group: list[TruckTraffic]) -> list[str]:
-        plans = self._joint_plans(group)
-        for yielding in (None, *group):
-            if plans is None:
-                return []
-            if yielding is not None:
-                others = 0
-                for name, plan in plans.items():
-                    if name != yielding.truck:
-                        others |= plan.span(1, plan.last)
-                plans = self._joint_plans(group, yielding.truck, others)
-                if plans is None:
-                    continue
+        """The group admitted on the first of: their quickest routes; each in turn kept off the others' way; each
+        in turn moved off first to a free parking place and waiting there until its destination is free (trucks
+        swapping stations: neither can set off while the other stands where it is going)."""
+        for plans in self._joint_candidates(group):
             override = {
                 name: (mover(name, plan, 0, 0), self.table.conflict_mask(plan.held(0, 0)))
                 for name, plan in plans.items()
@@ -173,8 +167,53 @@ class Admission(TrafficState):
                 t.plan, t.granted, t.released, t.pending, t.wait, t.holds_cache = plan, 0, 0, None, None, None
             self.witness = after.witness
             self.ledger.count("admitted_jointly", len(plans))
+            if any(plan.hold for plan in plans.values()):
+                self.ledger.count("staged")
             return sorted(plans)
         return []
+
+    def _joint_candidates(self, group: list[TruckTraffic]) -> Iterator[dict[str, Plan]]:
+        plans = self._joint_plans(group)
+        if plans is None:
+            return
+        yield plans
+        for yielding in group:
+            others = 0
+            for name, plan in plans.items():
+                if name != yielding.truck:
+                    others |= plan.span(1, plan.last)
+            kept_off = self._joint_plans(group, yielding.truck, others)
+            if kept_off is not None:
+                yield kept_off
+        for staging in group:
+            staged = self._staged_plan(staging)
+            if staged is not None:
+                yield {**plans, staging.truck: staged}
+
+    def _staged_plan(self, t: TruckTraffic) -> Plan | None:
+        """A route to the truck's destination by way of the nearest free parking place, where it waits
+        (``Plan.hold``) while its destination is occupied."""
+        located, place = self.locate(t.truck), self.free_parking(t.truck)
+        if located is None or place is None or t.pending is None:
+            return None
+        router = self.routers[t.vehicle_type]
+        try:
+            first = router.route(located[0], located[1], place)
+            second = router.route(place, first.final_heading, t.pending.node, t.pending.heading)
+        except NoRoute:
+            return None
+        if not first.steps or not second.steps:
+            return None
+        on = second.steps[0]
+        turn = math.remainder(first.final_turn + on.turn, math.tau)
+        steps = (*first.steps, RouteStep(on.edge, turn, True), *second.steps[1:])
+        route = Route(t.vehicle_type, first.start, first.start_heading, steps, second.final_turn,
+                      first.time + second.time)  # fmt: skip
+        self._revisions += 1
+        goal = t.pending.goal or t.truck
+        plan = make_plan(self.table, self.maps[t.vehicle_type], t.truck, goal, f"{goal}.{self._revisions}", route)
+        hold = max(k for k, leg in enumerate(plan.legs, start=1) if leg.step == len(first.steps))
+        return dataclasses.replace(plan, hold=hold)
 
     def _joint_plans(self, group: list[TruckTraffic], yielding: str = "", others: int = 0) -> dict[str, Plan] | None:
         plans: dict[str, Plan] = {}

@@ -62,6 +62,9 @@ class Plan:
     step_at: tuple[int, ...]
     """The step each position of ``sequence`` belongs to."""
     start_point: tuple[float, float]
+    hold: int = 0
+    """A step where the truck waits while its destination is occupied (0: none): the free place it moves off to
+    when it and the trucks whose places it wants each wait for another to leave first."""
 
     @property
     def last(self) -> int:

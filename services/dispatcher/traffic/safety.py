@@ -40,6 +40,8 @@ class Mover:
     its destination)."""
     remaining: int
     """Every resource it still needs (its holdings included)."""
+    hold: int = -1
+    """The index of ``steps`` it waits at while its destination is occupied (-1: none, or behind it)."""
 
     @property
     def destination(self) -> int:
@@ -109,6 +111,8 @@ class _Play:
         m = self.movers[i]
         others = self.others(i) if others is None else others
         k, last = self.at[i], len(m.steps) - 1 if to is None else min(to, len(m.steps) - 1)
+        if k <= m.hold < last and m.destination & others:
+            last = m.hold  # its destination is occupied: it waits at its hold, out of everyone's way
         while k < last and not (m.steps[k + 1] & others):
             k += 1
         if k == self.at[i]:

@@ -233,5 +233,6 @@ class TrafficState:
 
 def mover(truck: str, plan: Plan, released: int, granted: int) -> Mover:
     """A truck as the safety play sees it: from the end of its grant on."""
+    hold = plan.hold - granted if plan.hold and plan.hold >= granted else -1
     return Mover(truck, plan.revision, granted, plan.steps[granted:], plan.stands[granted:],
-                 plan.remaining[plan.step_of(released)])  # fmt: skip
+                 plan.remaining[plan.step_of(released)], hold)  # fmt: skip
