@@ -1,8 +1,8 @@
 """The real stack's part of ``forkfleet bench traffic``: ``forkfleet up --site`` with 4 trucks, 3 minutes of random
 station tasks sent through the CLI (the fast simulation's task stream and rule: a free truck takes the first task
-of the stream it may, docks, stays 5 s), then the recording read back — collisions from the simulator's bumpers
-and fields, deadlocks from the ground truth (a truck with a goal unmoved for 60 s) — and the task count against
-what the fast simulation predicts for the same tasks."""
+of the stream it may, to a station no other truck stands at or is going to, docks, stays 5 s), then the recording
+read back — collisions from the simulator's bumpers and fields, deadlocks from the ground truth (a truck with a
+goal unmoved for 60 s) — and the task count against what the fast simulation predicts for the same tasks."""
 
 from __future__ import annotations
 
@@ -52,6 +52,8 @@ def drive(router: str, stations: list[str], seed: int, seconds: float) -> list[t
     queue: deque[str] = deque()
     busy_until: dict[str, float] = {}
     current: dict[str, str] = {}
+    standing: dict[str, str] = {}
+    """The station each truck stands at since its task there ended (no task to it until the truck has gone)."""
     sent: list[tuple[float, str, str]] = []
     start = time.monotonic()
     while (now := time.monotonic() - start) < seconds:
@@ -61,16 +63,19 @@ def drive(router: str, stations: list[str], seed: int, seconds: float) -> list[t
                 continue
             if truck in current:  # its task just ended: it stays at the station (the forks' work)
                 busy_until[truck] = now + DWELL
-                del current[truck]
+                standing[truck] = current.pop(truck)
             if now < busy_until.get(truck, 0.0):
                 continue
             while len(queue) < 2 * TRUCKS:
                 queue.append(stations[int(stream.integers(len(stations)))])
             for station in list(queue):
+                if any(at == station for other, at in standing.items() if other != truck):
+                    continue  # a truck stands there: a task for later (as the fast simulation's trucks choose)
                 answer = _cli(router, "goal", truck, "--station", station)
                 if answer.returncode == 0:
                     queue.remove(station)
                     current[truck] = station
+                    standing.pop(truck, None)
                     sent.append((now, truck, station))
                     break
         time.sleep(0.5)
