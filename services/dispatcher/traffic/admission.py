@@ -13,7 +13,15 @@ from services.common.site.layout import MapEdge
 from services.common.site.routes import NoRoute, Route, RouteStep
 from services.dispatcher.traffic.fleet import Destination, TruckTraffic
 from services.dispatcher.traffic.plan import Plan, make_plan
-from services.dispatcher.traffic.state import JOINT_DETOUR, NODE_RADIUS, RETRY, Answer, TrafficState, mover
+from services.dispatcher.traffic.state import (
+    JOINT_DETOUR,
+    JOINT_RETRY,
+    NODE_RADIUS,
+    RETRY,
+    Answer,
+    TrafficState,
+    mover,
+)
 
 
 class Admission(TrafficState):
@@ -143,17 +151,23 @@ class Admission(TrafficState):
         candidates = [[by_name[n] for n in c if n in by_name] for c in cycles]
         if not candidates or len(candidates[-1]) < len(group):
             candidates.append(group)
+        self._joint_failed = {k: at for k, at in self._joint_failed.items() if now - at < JOINT_RETRY}
         for candidate in candidates:
-            admitted = self._try_jointly(candidate) if len(candidate) > 1 else []
+            key = frozenset((t.truck, (self.locate(t.truck) or ("",))[0], t.pending.node if t.pending else "")
+                            for t in candidate)  # fmt: skip
+            if len(candidate) < 2 or key in self._joint_failed:
+                continue
+            admitted = self._try_jointly(candidate, staging=candidate is not group)
             if admitted:
                 return admitted
+            self._joint_failed[key] = now
         return []
 
-    def _try_jointly(self, group: list[TruckTraffic]) -> list[str]:
+    def _try_jointly(self, group: list[TruckTraffic], staging: bool) -> list[str]:
         """The group admitted on the first of: their quickest routes; each in turn kept off the others' way; each
         in turn moved off first to a free parking place and waiting there until its destination is free (trucks
         swapping stations: neither can set off while the other stands where it is going)."""
-        for plans in self._joint_candidates(group):
+        for plans in self._joint_candidates(group, staging):
             override = {
                 name: (mover(name, plan, 0, 0), self.table.conflict_mask(plan.held(0, 0)))
                 for name, plan in plans.items()
@@ -172,7 +186,7 @@ class Admission(TrafficState):
             return sorted(plans)
         return []
 
-    def _joint_candidates(self, group: list[TruckTraffic]) -> Iterator[dict[str, Plan]]:
+    def _joint_candidates(self, group: list[TruckTraffic], staging: bool) -> Iterator[dict[str, Plan]]:
         plans = self._joint_plans(group)
         if plans is None:
             return
@@ -182,13 +196,13 @@ class Admission(TrafficState):
             for name, plan in plans.items():
                 if name != yielding.truck:
                     others |= plan.span(1, plan.last)
-            kept_off = self._joint_plans(group, yielding.truck, others)
+            kept_off = self._joint_plan(yielding, self._penalty(yielding.vehicle_type, others))
             if kept_off is not None:
-                yield kept_off
-        for staging in group:
-            staged = self._staged_plan(staging)
+                yield {**plans, yielding.truck: kept_off}
+        for staged_truck in group if staging else ():
+            staged = self._staged_plan(staged_truck)
             if staged is not None:
-                yield {**plans, staging.truck: staged}
+                yield {**plans, staged_truck.truck: staged}
 
     def _staged_plan(self, t: TruckTraffic) -> Plan | None:
         """A route to the truck's destination by way of the nearest free parking place, where it waits
@@ -215,26 +229,30 @@ class Admission(TrafficState):
         hold = max(k for k, leg in enumerate(plan.legs, start=1) if leg.step == len(first.steps))
         return dataclasses.replace(plan, hold=hold)
 
-    def _joint_plans(self, group: list[TruckTraffic], yielding: str = "", others: int = 0) -> dict[str, Plan] | None:
+    def _joint_plans(self, group: list[TruckTraffic]) -> dict[str, Plan] | None:
         plans: dict[str, Plan] = {}
         for t in group:
-            assert t.pending is not None
-            located = self.locate(t.truck)
-            if located is None:
+            plan = self._joint_plan(t)
+            if plan is None:
                 return None
-            penalty = self._penalty(t.vehicle_type, others) if t.truck == yielding else None
-            try:
-                route = self.routers[t.vehicle_type].route(
-                    located[0], located[1], t.pending.node, t.pending.heading, penalty=penalty
-                )
-            except NoRoute:
-                return None
-            self._revisions += 1
-            goal = t.pending.goal or t.truck
-            plans[t.truck] = make_plan(
-                self.table, self.maps[t.vehicle_type], t.truck, goal, f"{goal}.{self._revisions}", route
-            )
+            plans[t.truck] = plan
         return plans
+
+    def _joint_plan(self, t: TruckTraffic, penalty: Callable[[MapEdge], float] | None = None) -> Plan | None:
+        """The waiting truck's quickest route from where it stands (``penalty``: s added to an edge's time)."""
+        assert t.pending is not None
+        located = self.locate(t.truck)
+        if located is None:
+            return None
+        try:
+            route = self.routers[t.vehicle_type].route(
+                located[0], located[1], t.pending.node, t.pending.heading, penalty=penalty
+            )
+        except NoRoute:
+            return None
+        self._revisions += 1
+        goal = t.pending.goal or t.truck
+        return make_plan(self.table, self.maps[t.vehicle_type], t.truck, goal, f"{goal}.{self._revisions}", route)
 
     def _penalty(self, vehicle_type: str, mask: int) -> Callable[[MapEdge], float]:
         table = self.table

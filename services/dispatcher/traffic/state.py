@@ -28,6 +28,9 @@ KEEP_CLEAR_AFTER = 2.0
 """s a truck waits before the others keep clear of where it goes next (they do not stop there) ..."""
 PRIORITY_AFTER = 10.0
 """... and before they no longer enter it at all, but for the trucks it waits for itself."""
+JOINT_RETRY = 5.0
+"""s before trucks that could not be admitted together are tried together again, unless one of them moved or
+changed its destination."""
 JOINT_DETOUR = 60.0
 """s added for each part of an edge in the others' way when trucks waiting for each other are routed together."""
 
@@ -74,6 +77,8 @@ class TrafficState:
         self._perf = clock
         self._revisions = 0
         self._joint_at = 0.0
+        self._joint_failed: dict[frozenset[tuple[str, str, str]], float] = {}
+        """Groups that could not be admitted together (each truck, where it stands, where it goes), and when."""
         self._giving: tuple[str, ...] = ()
         """The trucks the one being extended gives way to (set by ``tick``)."""
 
