@@ -100,3 +100,17 @@ def test_a_grant_that_changes_the_route_behind_the_truck_is_refused() -> None:
     changed.steps[0] = GrantStep(edge="X", node="N1", x=3.0, y=1.0, heading=0.3, max_speed=1.0)
     assert tracker.on_grant(changed) is not None
     assert tracker.on_grant(grant(1, revision="g1.1").model_copy(update={"goal_id": "other"})) is not None
+
+
+def test_a_route_goal_to_the_node_the_truck_stands_on_succeeds_on_its_empty_grant() -> None:
+    """Sent to the station it is docked at: the route has no edge, and its grant no step. It used to be taken for
+    "no route yet", and the goal stood active until its timeout."""
+    tracker = GoalTracker(ControllerConfig(vehicle="f1", controller="robust"))
+    goal = Goal(stamp=NS, goal_id="g1", vehicle="f1", x=3.0, y=1.0, theta=0.0, node="N0", timeout=600.0)
+    assert tracker.submit(goal, NS)[0].accepted
+    truck = Truck(tracker, 3.0, 1.0, 0.0)
+    empty = Grant(stamp=NS, vehicle="f1", goal_id="g1", revision="g1.1", start="N0", start_x=3.0, start_y=1.0,
+                  steps=[], granted=0)  # fmt: skip
+    assert tracker.on_grant(empty) is None
+    truck.run(5.0)
+    assert truck.statuses == ["succeeded"]

@@ -131,8 +131,6 @@ class GoalTracker:
             return "no route goal is being driven"
         if grant.goal_id != active.goal.goal_id:
             return f"grant for goal {grant.goal_id}, not {active.goal.goal_id}"
-        if not grant.steps:
-            return None  # the dispatcher has no route for it yet
         refused = active.route.grant(grant.revision, path_of(grant), grant.granted)
         if refused is None:
             active.grant_reason = grant.reason
@@ -263,7 +261,8 @@ class GoalTracker:
             active.phase = phase
         self.held_delta = delta
         self.last_mode = Mode.ROUTE.label
-        heading = active.route.path.final_heading if active.route is not None and active.route.path else goal.theta
+        path = active.route.path if active.route is not None else None
+        heading = path.final_heading if path is not None and path.n else goal.theta
         rho = math.hypot(goal.x - pose.x, goal.y - pose.y)
         out = Output(v=v, delta=delta, mode=Mode.ROUTE.label, rho=rho, theta_e=float(wrap_angle(pose.theta - heading)),
                      goal_id=goal.goal_id, reason=reason)  # fmt: skip
@@ -336,7 +335,8 @@ class GoalTracker:
         pose = pose or self.last_pose
         if pose is not None:
             route = active.route
-            heading = route.path.final_heading if route is not None and route.path is not None else active.goal.theta
+            path = route.path if route is not None else None
+            heading = path.final_heading if path is not None and path.n else active.goal.theta
             error_p = math.hypot(pose.x - active.goal.x, pose.y - active.goal.y)
             error_h = float(wrap_angle(pose.theta - heading))
         status = self._status(

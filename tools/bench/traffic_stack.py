@@ -69,8 +69,8 @@ def drive(router: str, stations: list[str], seed: int, seconds: float) -> list[t
             while len(queue) < 2 * TRUCKS:
                 queue.append(stations[int(stream.integers(len(stations)))])
             for station in list(queue):
-                if any(at == station for other, at in standing.items() if other != truck):
-                    continue  # a truck stands there: a task for later (as the fast simulation's trucks choose)
+                if station in standing.values():
+                    continue  # a truck stands there (this one: not its task): for later, as in the fast simulation
                 answer = _cli(router, "goal", truck, "--station", station)
                 if answer.returncode == 0:
                     queue.remove(station)
