@@ -13,16 +13,15 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import pytest
-from mcap.reader import make_reader
 from shapely.geometry import Polygon
 
 from schemas.vehicle import PAPER_TRUCK
 from services.common.site.geometry import footprint, outline
 from services.common.zenoh_config import free_port, free_port_block
 from tests.conftest import wait_for
+from tools.bench.traffic_stack import read
 
 SITES = Path(__file__).resolve().parents[1] / "deploy" / "sites"
 
@@ -32,15 +31,6 @@ def cli(*args: str, router: str, timeout: float = 150.0) -> subprocess.Completed
         [sys.executable, "-m", "tools.cli", *args, "--connect", router],
         capture_output=True, text=True, check=False, timeout=timeout,
     )  # fmt: skip
-
-
-def topics(folder: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
-    out: dict[str, list[tuple[int, dict[str, Any]]]] = {}
-    for path in sorted(folder.glob("*.mcap")):
-        with path.open("rb") as f:
-            for _, channel, message in make_reader(f).iter_messages():
-                out.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
-    return out
 
 
 @pytest.mark.timeout(300)
@@ -84,7 +74,7 @@ def test_two_trucks_share_the_warehouse_under_traffic_control(tmp_path: Path) ->
         os.killpg(up.pid, signal.SIGINT)
         up.wait(30)
         log.close()
-    recorded = topics(tmp_path / "rec")
+    recorded = read(tmp_path / "rec")
     assert "fleet/forklift-1/grant" in recorded and "fleet/forklift-2/grant" in recorded
     assert "fleet/_/traffic" in recorded and "fleet/_/site" in recorded
     assert not [t for t in recorded if t.endswith("/collision")], "a collision or a field stop was recorded"
@@ -99,7 +89,7 @@ def test_two_trucks_share_the_warehouse_under_traffic_control(tmp_path: Path) ->
     for t, pose in truth["forklift-1"]:
         while j + 1 < len(other) and other[j + 1][0] <= t:
             j += 1
-        if abs(other[j][0] - t) > 0.15e9:
+        if abs(other[j][0] - t) > 0.15:  # s
             continue
         a: Polygon = footprint(corners, float(pose["x"]), float(pose["y"]), float(pose["theta"]))
         q = other[j][1]
