@@ -238,6 +238,9 @@ def test_garbage_bad_crcs_and_port_loss_on_the_line(
                 server.modem.inject_noise(b"\x01\x03\xff\x00garbage")
                 time.sleep(0.05)
             wait_for(lambda: bus.counter("exchange_failures") > 0, 5, "failed exchanges counted")
+            # Said in the log, not only counted: without feedback the controller aborts as "plc silent", and the
+            # operator must find why in the plc's log.
+            proc.wait_output("WARNING services.plc.service: forklift-1: PLC exchange failed (", timeout=5)
             before = bus.counter("exchanges")
             wait_for(lambda: bus.counter("exchanges") > before + 10, 5, "exchanges continuing through the noise")
             server.modem.corrupt = 0.0

@@ -25,6 +25,7 @@ from services.common.estop import EStopHolds
 from services.common.limits import PAPER_TRUCK, DriveLimits
 from services.common.runtime import ServiceRuntime
 from services.common.timer import LoopTimer
+from services.plc.failures import ExchangeFailures
 from services.plc.gate import CommandCadence, CommandGate
 from services.plc.link import PlcError, PlcLink, PlcLinkConfig, PlcPortError, PlcStaleReplyError
 from services.plc.registers import Feedback, Setpoints
@@ -85,6 +86,7 @@ class ActuationService:
         self._lock = threading.Lock()
         self._backoff = config.backoff_initial
         self._next_attempt = -math.inf
+        self.failing = ExchangeFailures()
 
     # -- bus callbacks (never block) -----------------------------------------------------------------------------
     def on_command(self, message: Message, key: str) -> None:
@@ -229,7 +231,8 @@ class ActuationService:
             return None
         except PlcError as error:
             health.count("stale_replies" if isinstance(error, PlcStaleReplyError) else "exchange_failures")
-            log.debug("%s: %s", self.config.vehicle, error)
+            if (said := self.failing.failed(self.clock(), str(error))) is not None:
+                log.warning("%s: %s", self.config.vehicle, said)
             with self._lock:
                 self.good_streak = 0
                 self.last_failure = self.clock()
@@ -237,6 +240,8 @@ class ActuationService:
             return None
         now = self.clock()
         health.count("exchanges")
+        if (said := self.failing.succeeded(now)) is not None:
+            log.warning("%s: %s", self.config.vehicle, said)
         self.exchange_time = now - begin
         if self.link.last_limited:
             health.count("setpoints_clamped")

@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 import secrets
 import signal
-import threading
+import subprocess
+import sys
 import time
 import uuid
 from collections.abc import Callable
@@ -136,40 +137,30 @@ drops every one of these puts."""
 
 
 class _Flood:
-    """Malformed and foreign payloads on the truck's keys, ``FLOOD_RATE`` a second."""
+    """Malformed and foreign payloads on the truck's keys, ``FLOOD_RATE`` a second, from a process of its own
+    (``tools.bench.flood``): an attacker's, not the lab's processor time."""
 
     def __init__(self, rate: float = FLOOD_RATE) -> None:
-        self.stop = threading.Event()
-        self.sent = 0
         self.rate = rate
+        self.proc: subprocess.Popen[str] | None = None
+        self.sent = 0
 
     def start(self, lab: FaultLab) -> None:
-        self.stop.clear()
-        foreign = DriveCommand(
-            stamp=now_ns(), vehicle="forklift-9", epoch=1, seq=1, v=1.0, delta=0.0, mode="global", pose_stamp=1
-        ).to_json()
-        payloads = [
-            (f"fleet/{VEHICLE}/pose", b'{"schema": "forkfleet.Pose2D", "x": "nowhere"}'),
-            (f"fleet/{VEHICLE}/cmd", b"\x00\xff garbage"),
-            (f"fleet/{VEHICLE}/cmd", foreign),
-            (f"fleet/{VEHICLE}/estop", b"[1, 2, 3]"),
-            (f"fleet/{VEHICLE}/feedback", b'{"v": 1e999}'),
-        ]
-
-        def run() -> None:
-            begin = time.monotonic()
-            while not self.stop.is_set():
-                for key, payload in payloads:
-                    lab.put(key, payload)
-                    self.sent += 1
-                ahead = self.sent / self.rate - (time.monotonic() - begin)
-                if ahead > 0.002:
-                    time.sleep(ahead)
-
-        threading.Thread(target=run, daemon=True).start()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "tools.bench.flood", lab.endpoint, VEHICLE, str(self.rate)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert self.proc.stdout is not None
+        self.proc.stdout.readline()  # "flooding": its session is open
 
     def end(self, lab: FaultLab) -> None:
-        self.stop.set()
+        if self.proc is None:
+            return
+        self.proc.terminate()
+        out, _ = self.proc.communicate(timeout=10)
+        self.sent = int(out.split()[-1]) if out.strip() else 0
+        self.proc = None
 
 
 _FLOOD = _Flood()
