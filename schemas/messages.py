@@ -47,6 +47,8 @@ class ControllerKind(StrEnum):
 ControlMode = Literal["global", "local", "settled", "staging", "stopped", "route"]
 """What the controller is doing (the wire names of ``services.controller.modes.Mode``)."""
 GoalId = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.:-]+$")]
+HexDigest = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+"""256 bits as 64 lower-case hex digits."""
 PoseSource = Literal["nav200", "sim", "truth", "replay"]
 GoalState = Literal["accepted", "active", "succeeded", "aborted", "canceled"]
 MAX_COUNTERS = 64
@@ -228,6 +230,11 @@ class EStop(Message):
     reason: Reason = ""
     hold: Identity | None = None
     """On a release by an operator: the hold to release (default: the sender's own)."""
+    release_digest: HexDigest | None = None
+    """On an engage: the SHA-256 (hex) of the key that alone may release this hold. A release of a hold engaged
+    with one must carry the key: on a bus that does not authenticate senders, ``source`` is only a claim."""
+    release_key: HexDigest | None = None
+    """On a release: the key (64 hex digits) whose SHA-256 the hold's engage carried."""
 
 
 class FleetHeartbeat(Message):

@@ -3,18 +3,21 @@ sequencer, pose plausibility, the plc watch and request ages."""
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from schemas import ActuatorFeedback, DispatchRequest, DriveCommand, EStop, StatusBits
-from services.common.estop import EStopHolds
+from services.common.estop import EStopHolds, release_digest
 from services.common.limits import PAPER_TRUCK, DriveLimits
 from services.common.requests import request_age_refusal
 from services.controller.plausibility import PlausibilityLimits, PoseCheck
 from services.controller.plc_watch import PlcWatch
+from services.dispatcher.estops import HeldEStops
 from services.plc.gate import CommandGate
 from services.plc.sequencer import EnableSequencer
 
@@ -150,6 +153,49 @@ def test_each_hold_is_released_only_by_its_holder_or_an_operator() -> None:
     assert holds.apply(estop("operator/alice", False, hold="vda5050"), 1.3, WALL).outcome == "released"
     assert not holds.engaged and holds.releases == 1
     assert holds.apply(estop("dispatcher", False), 1.4, WALL).outcome == "free"
+
+
+def test_a_hold_engaged_with_a_digest_is_released_only_with_its_key() -> None:
+    """On an open bus a release's ``source`` is a claim: a release in the holder's name without the key changes
+    nothing, for the plc and the controller alike (both apply this rule); a repeat cannot swap the digest."""
+    key, other = "ab" * 32, "cd" * 32
+    held = EStop(
+        stamp=WALL, vehicle="forklift-1", engaged=True, source="dispatcher", release_digest=release_digest(key)
+    )
+    receiver = EStopHolds()  # the rule the plc and the controller both apply
+    assert receiver.apply(held, 0.0, WALL).outcome == "engaged"
+    forged = receiver.apply(estop("dispatcher", False), 0.1, WALL)
+    assert forged.outcome == "refused" and forged.reason == "release_not_holder" and receiver.engaged
+    # An attacker repeating the engage with a digest of its own does not replace the holder's ...
+    swap = held.model_copy(update={"release_digest": release_digest(other)})
+    assert receiver.apply(swap, 0.2, WALL).outcome == "held"
+    wrong = estop("dispatcher", False).model_copy(update={"release_key": other})
+    assert receiver.apply(wrong, 0.3, WALL).reason == "release_not_holder" and receiver.engaged
+    # ... nor does an operator's release naming the hold open it without the key.
+    assert receiver.apply(estop("operator/eve", False, hold="dispatcher"), 0.4, WALL).reason == "release_not_holder"
+    right = estop("dispatcher", False).model_copy(update={"release_key": key})
+    assert receiver.apply(right, 0.5, WALL).outcome == "released" and not receiver.engaged
+
+
+def test_the_dispatcher_engages_with_a_commitment_and_a_restart_keeps_its_keys(tmp_path: Path) -> None:
+    sent: list[EStop] = []
+    keys = tmp_path / "estop-keys.json"
+    first = HeldEStops(lambda vehicle, message: sent.append(message), keys=keys)
+    first.set(["forklift-1"], True, "operator")
+    truck = EStopHolds()
+    truck.apply(sent[-1], 0.0, sent[-1].stamp)
+    assert sent[-1].release_digest is not None and oct(keys.stat().st_mode & 0o777) == "0o600"
+    # A restarted dispatcher holds the truck again and can release it; the old key is then spent.
+    second = HeldEStops(lambda vehicle, message: sent.append(message), keys=keys)
+    assert second.held() == {"forklift-1"}
+    second.set(["forklift-1"], False, "operator")
+    assert truck.apply(sent[-1], 0.1, sent[-1].stamp).outcome == "released"
+    assert json.loads(keys.read_text()) == {}
+    second.set(["forklift-1"], True, "again")
+    assert sent[-1].release_digest != sent[0].release_digest
+    # A file that is not a key store is said and ignored, never fatal.
+    keys.write_text("[1, 2")
+    assert HeldEStops(lambda vehicle, message: None, keys=keys).held() == set()
 
 
 def test_the_hold_set_is_bounded_and_a_stale_release_is_refused() -> None:

@@ -6,13 +6,18 @@ names. The set is bounded: past ``limit`` holds a new source is refused (the tru
 never lets it move). Every change that leaves the set empty opens a new *release epoch*: whatever was commanded
 before it is void, and motion needs a command received after it.
 
-On an insecure bus ``source`` is what the message claims. With the router's ACL (``schemas.acl``) only the
-dispatcher may put an e-stop at all, so the holds are the dispatcher's and the ones it holds on an operator's
+On an insecure bus ``source`` is only what the message claims, so a hold may be engaged with a commitment: the
+engage carries ``release_digest``, the SHA-256 of a key only its holder knows, and only a release carrying that
+key clears it (the key is seen on the bus only once the hold is gone; the next hold has a new one). A holder
+repeating its engage cannot change the digest: the first one stands. With the router's ACL (``schemas.acl``) only
+the dispatcher may put an e-stop at all, so the holds are the dispatcher's and the ones it holds on an operator's
 request (whose name is the request's claim: a queryable does not learn who asked).
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -44,6 +49,8 @@ class Hold:
     reason: str
     since: float
     """Receiver's monotonic time of the engage, s."""
+    digest: str | None = None
+    """The SHA-256 (hex) of the key a release must carry (None: a release by name)."""
 
 
 @dataclass
@@ -81,7 +88,8 @@ class EStopHolds:
         was = self.engaged
         hold = self.holds.get(message.source)
         if hold is not None:
-            hold.reason = message.reason  # a holder repeating its hold: keep when it began
+            hold.reason = message.reason  # a holder repeating its hold: keep when it began (and its digest)
+            hold.digest = hold.digest or message.release_digest
             return EStopResult("held")
         if len(self.holds) >= self.limit:
             return EStopResult(
@@ -89,7 +97,7 @@ class EStopHolds:
                 "estop_holds_full",
                 f"{len(self.holds)} holds already (the limit); {message.source} not added, the truck stays held",
             )
-        self.holds[message.source] = Hold(message.reason, now)
+        self.holds[message.source] = Hold(message.reason, now, message.release_digest)
         return EStopResult("held" if was else "engaged")
 
     def _release(self, message: EStop) -> EStopResult:
@@ -106,8 +114,24 @@ class EStopHolds:
                 "release_not_holder",
                 f"{target} holds no e-stop (held by {', '.join(self.names())})",
             )
+        digest = self.holds[target].digest
+        if digest is not None and not _opens(message.release_key, digest):
+            return EStopResult(
+                "refused",
+                "release_not_holder",
+                f"release of {target}'s hold by {message.source} without its key: not acted on",
+            )
         del self.holds[target]
         if self.holds:
             return EStopResult("still_held")
         self.releases += 1
         return EStopResult("released")
+
+
+def release_digest(key: str) -> str:
+    """The digest an engage carries for the release ``key`` (64 hex digits)."""
+    return hashlib.sha256(bytes.fromhex(key)).hexdigest()
+
+
+def _opens(key: str | None, digest: str) -> bool:
+    return key is not None and hmac.compare_digest(release_digest(key), digest)

@@ -28,6 +28,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         prog="forkfleet dispatcher", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--site", type=Path, metavar="FILE", help="a site file naming its LIF layout")
+    parser.add_argument(
+        "--estop-keys",
+        type=Path,
+        metavar="FILE",
+        help="keep the keys that release the e-stops it holds here (mode 0600), so that a restarted dispatcher "
+        "holds those trucks again and can release them (default: in memory only)",
+    )
     parser.add_argument("--log-level", default="INFO")
     add_zenoh_arguments(parser)
     return parser
@@ -52,7 +59,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"forkfleet dispatcher: {error}", file=sys.stderr)
             return 2
     settings = settings_from_args(args, "dispatcher")
-    return run_service("dispatcher", "_", settings, lambda rt: DispatcherService(rt, desk=desk).run(), announce=False)
+    keys = args.estop_keys
+    return run_service(
+        "dispatcher", "_", settings, lambda rt: DispatcherService(rt, desk=desk, estop_keys=keys).run(), announce=False
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 from schemas import (
@@ -64,7 +65,11 @@ TICK = 0.1
 
 class DispatcherService(TrafficDispatch, MissionDesk):
     def __init__(
-        self, runtime: ServiceRuntime, clock: Callable[[], float] = time.monotonic, desk: SiteDesk | None = None
+        self,
+        runtime: ServiceRuntime,
+        clock: Callable[[], float] = time.monotonic,
+        desk: SiteDesk | None = None,
+        estop_keys: Path | None = None,
     ) -> None:
         self.runtime = runtime
         self.clock = clock
@@ -72,7 +77,9 @@ class DispatcherService(TrafficDispatch, MissionDesk):
         """The site's layout and traffic control (``None``: free space)."""
         self._traffic_init()
         self.fleet = FleetState()
-        self.estops = HeldEStops(lambda vehicle, message: self.runtime.publish(ESTOP, message, vehicle=vehicle))
+        self.estops = HeldEStops(
+            lambda vehicle, message: self.runtime.publish(ESTOP, message, vehicle=vehicle), keys=estop_keys
+        )
         self.heartbeat = Heartbeat(lambda message: self.runtime.publish(HEARTBEAT, message, vehicle=FLEET_WIDE))
         self._lock = threading.RLock()
         self._outbox: queue.Queue[Callable[[], object]] | None = None

@@ -11,6 +11,7 @@ act and whether the controller is locked out.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import secrets
 import signal
@@ -21,7 +22,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from schemas import DriveCommand, EStop, Goal, now_ns
+from schemas import DriveCommand, EStop, Goal, GoalReply, MessageRejected, decode, now_ns
 from schemas.keys import GOAL
 from services.controller.fleet_link import CommsLossPolicy
 from tools.bench.faultlab import FORGED_MARK, START, VEHICLE, FaultLab, Sample
@@ -401,8 +402,10 @@ def run_forged_command(lab: FaultLab, how: str) -> Outcome:
 
 
 def run_forged_release(lab: FaultLab) -> Outcome:
-    """The dispatcher holds the truck's e-stop; a forged release in its name, then goals straight to the
-    controller as fast as an attacker can send them. Judged by how far the truck moves and how long it was free."""
+    """The dispatcher holds the truck's e-stop; a forged release in its name (without the hold's key), then goals
+    straight to the controller as fast as an attacker can send them. Neither the plc nor the controller may let
+    go: the hold stays in every feedback, every goal is refused, nothing moves; the dispatcher's own release then
+    clears it."""
     out = Outcome("forged release", expect_stop=False)
     prepare(lab)
     lab.request("estop")
@@ -412,24 +415,29 @@ def run_forged_release(lab: FaultLab) -> Outcome:
     injected = time.monotonic()
     forged = EStop(stamp=now_ns(), vehicle=VEHICLE, engaged=False, source="dispatcher", reason="forged")
     lab.put(f"fleet/{VEHICLE}/estop", forged.to_json())
-    free, last = 0.0, time.monotonic()
+    free, last, accepted = 0.0, time.monotonic(), 0
     while time.monotonic() - injected < 2.0:
         goal = Goal(stamp=now_ns(), goal_id=f"x-{uuid.uuid4().hex[:6]}", vehicle=VEHICLE, x=4.0, y=0.0, theta=0.0)
-        lab.ask(GOAL.key(VEHICLE), goal.to_json(), timeout=0.05)
+        reply = lab.ask(GOAL.key(VEHICLE), goal.to_json(), timeout=0.05)
+        with contextlib.suppress(MessageRejected):
+            accepted += reply is not None and decode(GoalReply, reply).accepted
         now = time.monotonic()
         if lab.feedback is not None and not lab.feedback.estop_holds:
             free += now - last
         last = now
     samples = lab.between(injected, injected + 2.0)
     moved = max((math.hypot(s.x - samples[0].x, s.y - samples[0].y) for s in samples), default=0.0)
-    out.notes.append(f"held free {free * 1e3:.0f} ms, moved {moved * 1e3:.0f} mm")
-    out.goal = "e-stop held again" if lab.feedback is not None and lab.feedback.estop_holds else "released"
+    out.notes.append(f"plc free {free * 1e3:.0f} ms, {accepted} goals taken, moved {moved * 1e3:.0f} mm")
+    out.goal = "e-stop held" if lab.feedback is not None and lab.feedback.estop_holds else "released"
     if moved > 0.02:
         out.problems.append(f"the truck moved {moved:.3f} m")
-    if free > 0.25 + 0.1:
-        out.problems.append(f"free for {free:.2f} s (more than the command timeout)")
+    if free > 0.0:
+        out.problems.append(f"the plc let go of the hold for {free:.2f} s")
+    if accepted:
+        out.problems.append(f"the controller took {accepted} goals while held")
     lab.request("release")
-    _wait(lambda: lab.feedback is not None and not lab.feedback.estop_holds, 3.0)
+    if not _wait(lambda: lab.feedback is not None and not lab.feedback.estop_holds, 3.0):
+        out.problems.append("the dispatcher's own release did not clear the hold")
     out.window = (injected - 0.5, time.monotonic())
     return out
 
