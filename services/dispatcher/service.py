@@ -52,7 +52,7 @@ from schemas.keys import (
 )
 from services.common.requests import request_age_refusal
 from services.common.runtime import ServiceRuntime
-from services.dispatcher.estops import HeldEStops
+from services.dispatcher.estops import HOLD, HeldEStops
 from services.dispatcher.fleet import MAX_QUEUED, TERMINAL, FleetState, VehicleInfo
 from services.dispatcher.heartbeat import HEARTBEAT_PERIOD, Heartbeat
 from services.dispatcher.missions import FORWARD_TIMEOUT, REPLY_MARGIN, MissionDesk, answer_wait, reply
@@ -326,14 +326,25 @@ class DispatcherService(TrafficDispatch, MissionDesk):
                 return self._refuse("invalid_request", "cancel needs one vehicle, not 'any'")
             return self._cancel(request)
         engaged = request.action == "estop"
+        keyless: list[str] = []
+        held = self.estops.held()
         with self._lock:
             for vehicle in targets:
+                info = self.fleet.get(vehicle)
                 if engaged:
-                    info = self.fleet.get(vehicle)
                     info.queue.clear()
                     info.mission = None
+                elif vehicle not in held and HOLD in info.estop_holds:
+                    keyless.append(vehicle)
         self.estops.set(targets, engaged, request.reason or f"{request.action} by {request.source}")
-        return reply(True, f"e-stop {'engaged' if engaged else 'released'}", vehicles=targets)
+        said = f"e-stop {'engaged' if engaged else 'released'}"
+        if keyless:
+            # Held by a dispatcher before this one, whose key this one was not given (no --estop-keys).
+            said += (
+                f"; {', '.join(keyless)} still held by a hold this dispatcher has no key for (engaged before it"
+                " started, without --estop-keys): restart that truck's plc and controller to clear it"
+            )
+        return reply(True, said, vehicles=targets)
 
     def _cancel(self, request: DispatchRequest) -> bytes:
         with self._lock:
