@@ -166,3 +166,28 @@ def test_replies_delayed_past_the_timeout_are_never_taken_for_fresh(
         assert set(poll_for(driver, 0.5)) == {"ok"}
     finally:
         driver.close()
+
+
+def test_a_reply_taken_after_its_timeout_is_late_not_fresh(link: tuple[Nav200Emulator, PtyLink | TcpLink, str]) -> None:
+    """The reply came in time, but this process was held up (descheduled on a loaded machine) and reads it only
+    after the timeout: its pose is as old as the request, so it is refused as late, never passed on as fresh."""
+    _, _, url = link
+    driver = started(url, reply_timeout=0.05)
+    try:
+        assert driver.poll().valid
+        port, read = driver.port, driver.port.read
+        stalled: list[bool] = []
+
+        def held_up_read(n: int) -> bytes:
+            if not stalled:
+                stalled.append(True)
+                time.sleep(0.15)  # the whole reply lands in the kernel's buffer meanwhile
+                n = max(n, port.in_waiting, 256)  # all of it in one read (a socket says only "1 or more")
+            return read(n)  # type: ignore[no-any-return]
+
+        driver.port.read = held_up_read
+        late = driver.poll(deadline=time.monotonic() + 0.5)
+        assert late.reason == "late" and late.position is None, late
+        assert driver.poll(deadline=time.monotonic() + 0.5).valid  # the next one, in time, is taken
+    finally:
+        driver.close()

@@ -82,7 +82,9 @@ class DriverConfig:
             raise ValueError(f"resync_quiet must be within 0–10 s, got {self.resync_quiet}")
 
 
-PoseReason = Literal["ok", "no_fix", "low_quality", "few_reflectors", "error_reply", "timeout", "resync", "port"]
+PoseReason = Literal[
+    "ok", "no_fix", "low_quality", "few_reflectors", "error_reply", "timeout", "resync", "late", "port"
+]
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,8 @@ class Nav200Driver:
     """A request went unanswered: its reply may still be on its way."""
     _line_active: float = field(default=-float("inf"), repr=False)
     """Last time a request was written or a byte read, ``clock()`` s."""
+    asked_at: float = -float("inf")
+    """When the request of the last reply taken was written, ``clock()`` s: what the reply's pose is as old as."""
 
     def open(self) -> None:
         s = self.serial_settings
@@ -195,7 +199,7 @@ class Nav200Driver:
                 self.port.reset_input_buffer()
                 self.decoder.clear()
                 self.port.write(payload)
-                self._line_active = self.clock()
+                self._line_active = asked_at = self.clock()
                 read_before = self.bytes_read
                 reply = self._read_reply(request, expect, now + self.config.reply_timeout, deadline)
             except Nav200Error:
@@ -203,6 +207,7 @@ class Nav200Driver:
             except (serial.SerialException, OSError, termios.error) as error:
                 raise Nav200PortError(self.serial_settings.url, error) from error
             if reply is not None:
+                self.asked_at = asked_at
                 return reply
             unanswered |= self.bytes_read == read_before
             log.debug("no reply to %s%s (try %d)", request.mode, request.function, attempts)
@@ -288,4 +293,13 @@ class Nav200Driver:
             return PoseResult(None, "timeout", str(error))
         except Nav200Resyncing as error:
             return PoseResult(None, "resync", str(error))
+        age = self.reply_age()
+        if age > self.config.reply_timeout:
+            # Taken after its timeout (this process was held up while the reply waited, or on its way): the
+            # pose is as old as the request, and a stale pose must not pass for a fresh one.
+            return PoseResult(None, "late", f"reply taken {age * 1e3:.0f} ms after its request")
         return judge(parse_position(reply), self.config)
+
+    def reply_age(self) -> float:
+        """s since the request of the last reply taken was written: how old its pose is by now."""
+        return self.clock() - self.asked_at
