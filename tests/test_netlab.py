@@ -89,6 +89,16 @@ def liveliness_marks(path: Path) -> list[tuple[int, str, str, bool]]:
     return out
 
 
+def expiries(path: Path) -> list[int]:
+    """Wall ns of every drive command the plc logged as expired while driving (its speed setpoint zeroed)."""
+    out = []
+    for line in path.read_text().splitlines():
+        if "drive command expired" in line:
+            at = datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f").timestamp()
+            out.append(int(at * 1e9))
+    return out
+
+
 def wait_for(predicate: Any, timeout: float, what: str) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -271,9 +281,12 @@ def test_fleet_and_truck_router_restarts(one_truck: NetLab) -> None:
     wait_for(lambda: ended("after-truck-restart"), 60, "the goal after the restart to end")
     assert ended("after-truck-restart") == "succeeded"
     assert not lab.dead(), lab.dead()
-    lab.close()  # the black box finishes its files
-    feedback = messages(lab.recordings(truck), "/feedback")
-    assert any(f["v_setpoint"] == 0.0 for t, f in feedback if killed < t < killed + 5e9), "it stopped"
+    lab.close()
+    # The stop is judged from the plc's own log, not the black box: the black box records through the router
+    # that died, and whether it hears the plc's zero feedback depends on which session reconnects first (on a
+    # fresh machine the controller's did, and every feedback recorded after the restart was driving again).
+    stops = [t for t in expiries(lab.workdir / "logs" / f"{truck}-plc.log") if t > killed]
+    assert stops and stops[0] - killed < 1e9, f"the plc zeroed the drive {(stops or [math.inf])[0] - killed} ns after"
 
 
 def test_a_lossy_link_and_a_slow_link_for_30_s_each_with_goals(one_truck: NetLab) -> None:
