@@ -82,18 +82,16 @@ def blocked_by(movers: Sequence[Mover], fixed: int, holds: dict[str, int]) -> tu
 class _Play:
     """Trucks at their stands, moved one move at a time."""
 
-    def __init__(self, movers: Sequence[Mover], fixed: int) -> None:
+    def __init__(self, movers: Sequence[Mover], fixed: int, bars: dict[int, list[int]] | None = None) -> None:
         self.movers = list(movers)
         self.index = {m.truck: i for i, m in enumerate(self.movers)}
         self.fixed = fixed
         self.at = [0] * len(self.movers)
         self.block = [m.stands[0] for m in self.movers]
         self.moves: list[Move] = []
-        # Whose way each truck's destination is in (computed once: the remaining routes do not change in a play).
-        self.bars = [
-            [j for j, o in enumerate(self.movers) if j != i and o.remaining & m.destination]
-            for i, m in enumerate(self.movers)
-        ]
+        self.bars = {} if bars is None else bars
+        """Whose way each truck's destination is in, by truck index: computed when first asked (a kept witness
+        that plays to the end never asks), and shared by the plays of one check (the same movers)."""
 
     def arrived(self, i: int) -> bool:
         return self.at[i] == len(self.movers[i].steps) - 1
@@ -122,7 +120,11 @@ class _Play:
         return to is None or k >= to
 
     def in_anyones_way(self, i: int) -> bool:
-        return any(not self.arrived(j) for j in self.bars[i])
+        bars = self.bars.get(i)
+        if bars is None:
+            destination = self.movers[i].destination
+            bars = self.bars[i] = [j for j, o in enumerate(self.movers) if j != i and o.remaining & destination]
+        return any(not self.arrived(j) for j in bars)
 
     def replay(self, witness: Sequence[Move]) -> bool:
         """Make the witness's moves still to be made; False when one cannot be (the witness no longer holds)."""
@@ -183,8 +185,9 @@ def check(movers: Sequence[Mover], fixed: int, holds: dict[str, int], witness: S
     ]
     attempts: list[tuple[Sequence[Move], list[int]]] = [(witness, orders[0])] if witness else []
     attempts += [((), order) for order in orders]
+    bars: dict[int, list[int]] = {}
     for kept, order in attempts:
-        play = _Play(free, fixed)
+        play = _Play(free, fixed, bars)
         if kept and not play.replay(kept):
             continue
         stuck = play.finish(order)
