@@ -4,7 +4,8 @@ check sees it, and what people are told. The base of ``scheduler.Traffic``."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,10 @@ PRIORITY_AFTER = 10.0
 JOINT_RETRY = 5.0
 """s before trucks that could not be admitted together are tried together again, unless one of them moved or
 changed its destination."""
+VERDICTS_KEPT = 512
+"""Safety verdicts remembered by their inputs: most checks repeat one made a tick before (measured at 16 trucks:
+7 in 10), since a waiting truck is checked again every tick and the state changes only when a grant or release
+does."""
 JOINT_DETOUR = 60.0
 """s added for each part of an edge in the others' way when trucks waiting for each other are routed together."""
 
@@ -81,6 +86,8 @@ class TrafficState:
         """Groups that could not be admitted together (each truck, where it stands, where it goes), and when."""
         self._giving: tuple[str, ...] = ()
         """The trucks the one being extended gives way to (set by ``tick``)."""
+        self._verdicts: OrderedDict[Hashable, Verdict] = OrderedDict()
+        """The last ``VERDICTS_KEPT`` verdicts by everything the check reads (it is a pure function of them)."""
 
     # -- the fleet ---------------------------------------------------------------------------------------------------
     def add(self, truck: str, vehicle_type: str, corners: NDArray[np.float64]) -> None:
@@ -191,7 +198,21 @@ class TrafficState:
         pairs = [p for p in self._movers() if not override or p[0].truck not in override]
         pairs += list((override or {}).values())
         holds = {m.truck: held for m, held in pairs}
-        return check([m for m, _ in pairs], self._fixed(exclude=exclude_fixed), holds, self.witness)
+        fixed = self._fixed(exclude=exclude_fixed)
+        # A mover's steps and stands are its plan's (a revision is never reused) from ``base`` on.
+        key = (
+            tuple((m.truck, m.revision, m.base, m.hold, m.remaining, held) for m, held in pairs),
+            fixed,
+            self.witness,
+        )
+        verdict = self._verdicts.get(key)
+        if verdict is not None:
+            self._verdicts.move_to_end(key)
+            return verdict
+        verdict = self._verdicts[key] = check([m for m, _ in pairs], fixed, holds, self.witness)
+        if len(self._verdicts) > VERDICTS_KEPT:
+            self._verdicts.popitem(last=False)
+        return verdict
 
     @staticmethod
     def _acceptable(after: Verdict, before: Verdict, truck: str) -> bool:
