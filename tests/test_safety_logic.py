@@ -193,9 +193,12 @@ def test_the_dispatcher_engages_with_a_commitment_and_a_restart_keeps_its_keys(t
     assert json.loads(keys.read_text()) == {}
     second.set(["forklift-1"], True, "again")
     assert sent[-1].release_digest != sent[0].release_digest
-    # A file that is not a key store is said and ignored, never fatal.
+    # A file that is not a key store is said and ignored, never fatal; one that cannot be written never stops a stop.
     keys.write_text("[1, 2")
     assert HeldEStops(lambda vehicle, message: None, keys=keys).held() == set()
+    unwritable = HeldEStops(lambda vehicle, message: sent.append(message), keys=tmp_path / "no-such-dir" / "keys")
+    unwritable.set(["forklift-2"], True, "operator")
+    assert sent[-1].vehicle == "forklift-2" and sent[-1].engaged and unwritable.held() == {"forklift-2"}
 
 
 def test_the_hold_set_is_bounded_and_a_stale_release_is_refused() -> None:

@@ -82,13 +82,17 @@ class HeldEStops:
         self._publish(vehicle, message)
 
     def _save(self) -> None:
+        """Write the keys (after the e-stops are sent: a key file that cannot be written never delays a stop)."""
         if self._path is None:
             return
         temporary = self._path.with_name(self._path.name + ".tmp")
-        fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as out:
-            json.dump(self._keys, out)
-        os.replace(temporary, self._path)
+        try:
+            fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as out:
+                json.dump(self._keys, out)
+            os.replace(temporary, self._path)
+        except OSError as error:
+            log.error("e-stop keys not written to %s (%s): a restart could not release these holds", self._path, error)
 
 
 def _load(path: Path) -> dict[str, str]:
