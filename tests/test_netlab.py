@@ -79,24 +79,23 @@ def messages(folder: Path, suffix: str) -> list[tuple[int, dict[str, Any]]]:
 MARK = re.compile(r"^(\S+ \S+) INFO services\.dispatcher\.service: ([\w-]+)/(\w+) (alive|gone)$")
 
 
+def logged_at(stamp: str) -> int:
+    """Wall ns of a log line's time stamp (``2026-12-22 12:56:22,570``, local time)."""
+    return int(datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp() * 1e9)
+
+
 def liveliness_marks(path: Path) -> list[tuple[int, str, str, bool]]:
     """(wall ns, vehicle, service, alive) of every liveliness change the dispatcher logged."""
     out = []
     for line in path.read_text().splitlines():
         if found := MARK.match(line):
-            at = datetime.strptime(found[1], "%Y-%m-%d %H:%M:%S,%f").timestamp()
-            out.append((int(at * 1e9), found[2], found[3], found[4] == "alive"))
+            out.append((logged_at(found[1]), found[2], found[3], found[4] == "alive"))
     return out
 
 
 def expiries(path: Path) -> list[int]:
     """Wall ns of every drive command the plc logged as expired while driving (its speed setpoint zeroed)."""
-    out = []
-    for line in path.read_text().splitlines():
-        if "drive command expired" in line:
-            at = datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f").timestamp()
-            out.append(int(at * 1e9))
-    return out
+    return [logged_at(line[:23]) for line in path.read_text().splitlines() if "drive command expired" in line]
 
 
 def wait_for(predicate: Any, timeout: float, what: str) -> None:

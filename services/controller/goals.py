@@ -46,6 +46,12 @@ class ActiveGoal:
     grant_reason: str = ""
     """Why the dispatcher grants no further (from its last grant)."""
 
+    @property
+    def arrival_heading(self) -> float:
+        """The heading to arrive in: the route's last, or the goal's own (free space, or a route of no edge)."""
+        path = self.route.path if self.route is not None else None
+        return path.final_heading if path is not None and path.n else self.goal.theta
+
 
 @dataclass(frozen=True)
 class Output:
@@ -261,8 +267,7 @@ class GoalTracker:
             active.phase = phase
         self.held_delta = delta
         self.last_mode = Mode.ROUTE.label
-        path = active.route.path if active.route is not None else None
-        heading = path.final_heading if path is not None and path.n else goal.theta
+        heading = active.arrival_heading
         rho = math.hypot(goal.x - pose.x, goal.y - pose.y)
         out = Output(v=v, delta=delta, mode=Mode.ROUTE.label, rho=rho, theta_e=float(wrap_angle(pose.theta - heading)),
                      goal_id=goal.goal_id, reason=reason)  # fmt: skip
@@ -334,9 +339,7 @@ class GoalTracker:
         error_p = error_h = None
         pose = pose or self.last_pose
         if pose is not None:
-            route = active.route
-            path = route.path if route is not None else None
-            heading = path.final_heading if path is not None and path.n else active.goal.theta
+            heading = active.arrival_heading
             error_p = math.hypot(pose.x - active.goal.x, pose.y - active.goal.y)
             error_h = float(wrap_angle(pose.theta - heading))
         status = self._status(

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import secrets
 import threading
 from collections.abc import Callable
@@ -26,6 +27,9 @@ ESTOP_REPEAT = 0.25
 """s between repeats of a held e-stop."""
 HOLD = "dispatcher"
 """The name of the dispatcher's hold on every truck it stops."""
+
+KEY = re.compile(r"[0-9a-f]{64}")
+"""A release key as the messages carry it (``schemas.messages.HexDigest``)."""
 
 log = logging.getLogger(__name__)
 
@@ -109,12 +113,8 @@ def _load(path: Path) -> dict[str, str]:
         return {}
     keys = {}
     for vehicle, key in data.items():
-        if isinstance(vehicle, str) and isinstance(key, str) and len(key) == 64 and _is_hex(key):
+        if isinstance(vehicle, str) and isinstance(key, str) and KEY.fullmatch(key):
             keys[vehicle] = key
         else:
             log.error("e-stop keys %s: entry for %r is not a key; ignored", path, vehicle)
     return keys
-
-
-def _is_hex(text: str) -> bool:
-    return all(c in "0123456789abcdef" for c in text)

@@ -128,9 +128,10 @@ class LocalisationService:
         if framing:
             health.count("framing_errors", framing)
         health.count("polls")
-        if result.valid and result.position is not None and self.driver.reply_age() > self.driver.config.reply_timeout:
+        age = self.driver.reply_age()
+        if result.valid and age > self.driver.config.reply_timeout:
             # Held up between the reply and here: as stale as a late reply, and dropped the same way.
-            result = PoseResult(None, "late", f"pose {self.driver.reply_age() * 1e3:.0f} ms old at publishing")
+            result = PoseResult(None, "late", f"pose {age * 1e3:.0f} ms old at publishing")
         if result.valid and result.position is not None:
             self._consecutive_timeouts = 0
             p = result.position

@@ -184,16 +184,17 @@ class ActuationService:
             estop = self.estop.engaged
             speed, steer, gate_reason = self.gate.setpoints(now)
             held = self.gate.held
-            expired_driving = gate_reason == "command_timeout" and held is not None and held.v != 0.0
-            if expired_driving and not self._said_expiry:
+            if gate_reason == "command":
+                self._said_expiry = False
+            elif gate_reason == "command_timeout" and held is not None and held.v != 0.0 and not self._said_expiry:
                 # The truck was being driven and the commands stopped (the controller or the onboard bus gone):
                 # said here, in the plc's own log, since the bus may be what failed.
                 log.warning(
                     "%s: drive command expired, none newer for %.2f s: speed setpoint zero",
                     self.config.vehicle,
-                    now - held.received if held is not None else 0.0,
+                    now - held.received,
                 )
-            self._said_expiry = expired_driving or (self._said_expiry and gate_reason != "command")
+                self._said_expiry = True
             status = self.last_feedback.status if self.last_feedback else None
             retries, phase_before = self.sequencer.retries, self.sequencer.phase
             steady = (
