@@ -4,6 +4,12 @@ plots and both trucks on the map."""
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -71,6 +77,48 @@ def test_an_idle_truck_logs_no_events() -> None:
     state.rows[301:400] = [{"mode": "global", "reason": ""}] * 99
     texts = [e[1] for e in truck_events(truck)]
     assert texts == ["forklift-3: mode stopped → global", "forklift-3: idle (mode stopped)"]
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User and system time of ``pid`` and its children alive now (``python -m rerun`` runs the viewer binary)."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if stat.parent.name == str(pid) or fields[1] == str(pid):  # the process, or its child (ppid)
+            total += (int(fields[11]) + int(fields[12])) / ticks
+    return total
+
+
+@pytest.mark.timeout(120)
+def test_replay_serve_web_serves_the_recording_and_then_idles(stack_recording: Path) -> None:
+    """`forkfleet replay --serve-web` answers on both its ports and, once the recording is in, uses next to no
+    CPU (the server given the file on its command line would keep a core busy for as long as it ran)."""
+    web, grpc = webshot.free_port(), webshot.free_port()
+    replay = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "replay", *map(str, sorted(stack_recording.glob("*.mcap"))),
+         "--serve-web", "--web-port", str(web), "--grpc-port", str(grpc)],
+        stdout=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        assert replay.stdout is not None
+        lines = [replay.stdout.readline() for _ in range(2)]
+        assert lines[-1].startswith(f"open http://127.0.0.1:{web}/?url="), lines
+        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10) as page:
+            assert page.status == 200 and b"<html" in page.read().lower()
+        time.sleep(1.0)
+        before = _cpu_seconds(replay.pid)
+        time.sleep(3.0)
+        spent = _cpu_seconds(replay.pid) - before
+        assert spent < 1.0, f"the idle web viewer's server used {spent:.2f} s of CPU in 3 s"
+    finally:
+        os.killpg(replay.pid, signal.SIGINT)
+        replay.wait(20)
+        if replay.stdout is not None:
+            replay.stdout.close()
 
 
 @pytest.fixture

@@ -18,16 +18,15 @@ a record that does not parse) is skipped with one line naming the file and offse
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
 import time
-import urllib.parse
 from pathlib import Path
 from typing import Any
 
 from schemas.keys import check_vehicle
 from tools.args import report_missing_files
+from tools.replay import serve
 from tools.replay.merge import read_merged
 from tools.replay.read import ReadReport
 from tools.replay.view import blueprint, collect, send
@@ -56,13 +55,6 @@ def convert(
             recording.connect_grpc(connect, default_blueprint=layout)
         rows = send(fleet, recording, root)
     return report, rows
-
-
-def viewer_url(host: str, web_port: int, grpc_port: int) -> str:
-    """The address that opens the web viewer on this recording (the viewer's own address shows its welcome
-    screen; the recording is named in ``?url=``)."""
-    data = f"rerun+http://{host}:{grpc_port}/proxy"
-    return f"http://{host}:{web_port}/?url={urllib.parse.quote(data, safe='')}"
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -135,23 +127,21 @@ def run(args: argparse.Namespace) -> int:
         print("forkfleet replay: nothing to replay", file=sys.stderr)
         return 1
     if args.serve_web:
-        print(f"open {viewer_url(args.bind, args.web_port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
-        return subprocess.call(
-            [
-                sys.executable,
-                "-m",
-                "rerun",
-                "--serve-web",
-                "--bind",
-                args.bind,
-                "--port",
-                str(args.grpc_port),
-                "--web-viewer-port",
-                str(args.web_port),
-                str(target),
-            ]
-        )
+        return _serve_web(target, args.bind, args.web_port, args.grpc_port)
     return 0
+
+
+def _serve_web(rrd: Path, bind: str, web_port: int, grpc_port: int) -> int:
+    try:
+        server = serve.start(rrd, bind, web_port, grpc_port)
+    except RuntimeError as error:
+        print(f"forkfleet replay: {error} (is a port taken?)", file=sys.stderr)
+        return 1
+    print(f"open {serve.viewer_url(bind, web_port, grpc_port)} (Ctrl-C to stop)", flush=True)
+    try:
+        return server.wait()
+    except KeyboardInterrupt:  # the terminal's Ctrl-C reached the server too
+        return server.wait(10)
 
 
 def _foxglove(args: argparse.Namespace) -> int:

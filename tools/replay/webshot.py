@@ -10,14 +10,13 @@ import os
 import shutil
 import signal
 import socket
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from tools.replay.main import viewer_url
+from tools.replay import serve
 
 CHROMIUM_FLAGS = (
     "--headless=new",
@@ -53,22 +52,12 @@ def free_port() -> int:
 
 @contextmanager
 def served(rrd: Path, wait: float = 20.0) -> Iterator[str]:
-    """Rerun's web viewer serving ``rrd`` on loopback; yields the address that opens it."""
+    """Rerun's web viewer serving ``rrd`` on loopback, as ``forkfleet replay --serve-web`` does; yields the address
+    that opens it."""
     grpc, web = free_port(), free_port()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc),
-         "--web-viewer-port", str(web), str(rrd)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        start_new_session=True,  # `python -m rerun` runs the viewer binary as its child: stop them together
-    )  # fmt: skip
+    server = serve.start(rrd, "127.0.0.1", web, grpc, wait, own_session=True)
     try:
-        deadline = time.monotonic() + wait
-        while time.monotonic() < deadline:
-            with socket.socket() as sock:
-                if sock.connect_ex(("127.0.0.1", web)) == 0:
-                    break
-            time.sleep(0.2)
-        yield viewer_url("127.0.0.1", web, grpc)  # what `forkfleet replay --serve-web` prints
+        yield serve.viewer_url("127.0.0.1", web, grpc)
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(10)
@@ -86,6 +75,7 @@ def photograph(
     (or ``timeout``); returns what was still missing (empty: ready). The viewer streams the recording in and the
     software rasteriser draws slowly, hence looking again."""
     from selenium import webdriver
+    from selenium.common.exceptions import TimeoutException
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service
 
@@ -100,7 +90,11 @@ def photograph(
         deadline = time.monotonic() + timeout
         while problems and time.monotonic() < deadline:
             time.sleep(settle)
-            driver.save_screenshot(str(out))
+            try:
+                driver.save_screenshot(str(out))
+            except TimeoutException:  # chromedriver waits 10 s for a renderer that is still drawing: look again
+                problems = ["the renderer did not answer in 10 s"]
+                continue
             problems = ready(out)
     finally:
         driver.quit()
