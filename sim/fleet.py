@@ -161,7 +161,8 @@ class SimVehicle:
         self._steps += 1
         eps_v, eps_delta, slip = self.disturbance
         v, delta = self.plc.applied
-        moving = v != 0.0
+        if v == 0.0:  # standing: the pose cannot change (no speed, so no disturbance on it either)
+            return
         with self.lock:
             self.x, self.y, self.theta = (
                 float(value)
@@ -169,7 +170,7 @@ class SimVehicle:
                     self.x,
                     self.y,
                     self.theta,
-                    v * (1.0 - slip) + (eps_v if moving else 0.0),
+                    v * (1.0 - slip) + eps_v,
                     delta + eps_delta,
                     PLANT_STEP,
                     self.wheelbase,

@@ -17,7 +17,7 @@ import numpy as np
 
 from schemas.site import KeepOut
 from services.common.site.geometry import outline
-from sim.bodies import Bodies
+from sim.bodies import Bodies, BodyReport
 from sim.fleet import SimVehicle
 
 BUMPER_HOLD = 5.0
@@ -43,12 +43,17 @@ class FloorWatch:
         self.in_field = dict.fromkeys(names, False)
         self.counts: Counter[str] = Counter()
         self.least_distance = math.inf
+        self._last: tuple[np.ndarray, np.ndarray, BodyReport] | None = None
 
     def step(self, now: float) -> list[FloorEvent]:
         """Check the floor once (``now``: monotonic s); set every truck's field input; the new events."""
         poses = np.array([v.pose() for v in self.vehicles], dtype=float)
         speeds = np.array([v.plc.applied[0] * math.cos(v.plc.applied[1]) for v in self.vehicles])
-        report = self.bodies.check(poses, speeds)
+        if self._last is not None and np.array_equal(poses, self._last[0]) and np.array_equal(speeds, self._last[1]):
+            report = self._last[2]  # nothing moved: the same bodies, fields and distances as last time
+        else:
+            report = self.bodies.check(poses, speeds)
+            self._last = (poses, speeds, report)
         self.least_distance = min(self.least_distance, report.least_distance)
         touching: dict[str, tuple[Literal["truck", "keep_out"], str, float, float]] = {}
         for contact in report.contacts:

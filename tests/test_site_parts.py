@@ -116,6 +116,7 @@ def test_the_floor_watch_bumps_trucks_that_touch_and_sets_the_field_of_one_drivi
         assert {(e.vehicle, e.kind, e.other) for e in events} == {("a", "truck", "b"), ("b", "truck", "a")}
         assert a.plc.field_violated and b.plc.field_violated and not c.plc.field_violated  # held as by a bumper
         assert watch.step(101.0) == []  # one contact is one event, not one per look
+        assert a.plc.field_violated and b.plc.field_violated  # (nothing moved: the last look's bodies, still held)
         b.place(-20.0, 0.0, 0.0)
         watch.step(100.0 + BUMPER_HOLD + 0.1)
         assert not a.plc.field_violated  # released once the hold is over and nothing is in the way

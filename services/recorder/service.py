@@ -29,6 +29,11 @@ from services.common.runtime import ServiceRuntime
 from services.recorder.writer import RecordingWriter, TopicCounts
 
 log = logging.getLogger(__name__)
+BUSY_POLL = 0.002
+"""s between looks at the channel while samples keep coming (a message's log time is at most this late)."""
+QUIET_POLL = 0.01
+"""s between looks once a look found nothing: a quiet truck's black box wakes 100 times a second, not 500 (its
+idle cost was a third of its CPU); the first sample after a quiet spell is logged at most this late."""
 PACKAGES = ("forkfleet", "eclipse-zenoh", "mcap", "pydantic", "numpy", "pymodbus", "pyserial", "rerun-sdk")
 
 
@@ -274,8 +279,7 @@ class Recorder:
         last_flush = time.monotonic()
         try:
             while not rt.stop_event.is_set():
-                if not self._drain():
-                    time.sleep(0.002)
+                time.sleep(BUSY_POLL if self._drain() else QUIET_POLL)
                 if time.monotonic() - last_flush >= self.config.flush_period:
                     self._flush()
                     last_flush = time.monotonic()

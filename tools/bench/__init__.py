@@ -13,7 +13,7 @@ import importlib
 from pathlib import Path
 
 BENCHMARKS = ("sim", "step", "nav200", "plc", "record", "replay", "latency", "fleet", "up", "faults", "lab", "vda5050",
-              "traffic")  # fmt: skip
+              "traffic", "idle")  # fmt: skip
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
