@@ -47,6 +47,15 @@ def run(args: argparse.Namespace) -> BenchReport:
     trucks = tuple(f"forklift-{i}" for i in range(1, args.idle_trucks + 1))
     with tempfile.TemporaryDirectory() as tmp:
         shares = _measure(Path(tmp), trucks, args.idle_settle, args.idle_seconds)
+    summarise(report, shares, trucks)
+    report.notes.append(f"{len(trucks)} trucks standing, online, no goal; {args.idle_seconds:g} s after "
+                        f"{args.idle_settle:g} s")  # fmt: skip
+    return report
+
+
+def summarise(report: BenchReport, shares: dict[str, float], trucks: tuple[str, ...]) -> None:
+    """The figures from each process's share (``<truck>/<role>`` and ``<truck>/session``, % of a core): each
+    role's mean over the trucks, and the costliest truck's sum against the target."""
     floor = sum(shares[f"{t}/session"] for t in trucks) / len(trucks)
     per_truck = {t: sum(shares[f"{t}/{role}"] for role in ROLES) for t in trucks}
     for role in ROLES:
@@ -59,11 +68,7 @@ def run(args: argparse.Namespace) -> BenchReport:
         worst, "% of a core", baseline="an idle Zenoh session, same run", baseline_value=floor,
         target=f"<= {TARGET:g}", met=worst <= TARGET,
     )  # fmt: skip
-    report.notes.append(
-        f"{len(trucks)} trucks standing, online, no goal; {args.idle_seconds:g} s after {args.idle_settle:g} s; "
-        + ", ".join(f"{t} {v:.1f} %" for t, v in per_truck.items())
-    )
-    return report
+    report.notes.append("per truck: " + ", ".join(f"{t} {v:.1f} %" for t, v in per_truck.items()))
 
 
 def _measure(workdir: Path, trucks: tuple[str, ...], settle: float, seconds: float) -> dict[str, float]:
