@@ -10,11 +10,12 @@ COPY schemas ./schemas
 COPY services ./services
 COPY sim ./sim
 COPY tools ./tools
-# uid 1000 in dialout (a serial device passed through keeps the host's group); /recordings and /security are
-# the volumes' mount points, owned by the user so that a new named volume is too.
+# uid 1000 in dialout (a serial device passed through keeps the host's group); /recordings, /security and /state
+# are the volumes' mount points, owned by the user so that a new named volume is too.
 RUN pip install --no-compile -c constraints.txt . \
  && useradd --create-home --uid 1000 --groups dialout forkfleet \
- && mkdir /recordings /security && chown forkfleet /recordings /security && chmod 0700 /security
+ && mkdir /recordings /security /state && chown forkfleet /recordings /security /state \
+ && chmod 0700 /security /state
 USER forkfleet
 ENTRYPOINT ["forkfleet"]
 CMD ["--help"]

@@ -136,12 +136,16 @@ services:
 
   dispatcher:
     <<: *forkfleet
-    command: ["dispatcher"]
+    # The keys of the e-stops it holds, kept across a restart so that it can still release them.
+    command: ["dispatcher", "--estop-keys", "/state/estop-keys.json"]
     healthcheck:
       test: ["CMD", "forkfleet", "check", "fleet/_/alive/dispatcher"]
       interval: 10s
       timeout: 5s
       retries: 3
+    volumes:
+      - security:/security:ro
+      - dispatcher-state:/state
 
   recorder:
     <<: *forkfleet
@@ -223,3 +227,4 @@ services:
 volumes:
   recordings:
   security:
+  dispatcher-state:

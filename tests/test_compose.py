@@ -92,11 +92,18 @@ def test_the_compose_file_is_complete_and_secure_by_default() -> None:
     assert "tcp/" not in COMPOSE.read_text().replace("tcp/zenohd", "").split("services:", 1)[1]
     assert {"recordings", "security"} <= set(data["volumes"])
     assert any("/recordings" in v for v in services["recorder"]["volumes"])
+    keys = services["dispatcher"]["command"][services["dispatcher"]["command"].index("--estop-keys") + 1]
+    assert "dispatcher-state:/state" in services["dispatcher"]["volumes"] and keys.startswith("/state/")
+    assert "dispatcher-state" in data["volumes"] and "/state" in dockerfile_text()
     insecure = yaml.safe_load(INSECURE.read_text())["services"]
     assert set(insecure) - {"zenohd"} == set(services) - set(ROUTER_SIDE), "the override covers every service"
     dockerfile = (REPO / "Dockerfile").read_text()
     assert 'ENTRYPOINT ["forkfleet"]' in dockerfile and "pip install --no-compile -c constraints.txt ." in dockerfile
     assert "--groups dialout" in dockerfile
+
+
+def dockerfile_text() -> str:
+    return (REPO / "Dockerfile").read_text()
 
 
 def _security_init(tmp_path: Path) -> Path:
@@ -133,8 +140,9 @@ def test_the_compose_services_drive_a_goal_as_local_processes(
     def local(part: str) -> str:
         part = re.sub(r"sim:(\d+)", lambda m: f"127.0.0.1:{int(m.group(1)) - compose_base + base}", part)
         part = part.replace("mqtt:1883", f"127.0.0.1:{mqtt}").replace("0.0.0.0:1883", f"127.0.0.1:{mqtt}")
-        return part.replace("/recordings", str(tmp_path / "recordings"))
+        return part.replace("/recordings", str(tmp_path / "recordings")).replace("/state/", f"{tmp_path}/state/")
 
+    (tmp_path / "state").mkdir()
     procs = []
     for name, svc in default_services(data).items():
         command = [local(str(part)) for part in svc["command"]]

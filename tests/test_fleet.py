@@ -21,6 +21,16 @@ from tools import cli
 TRUCKS = {"forklift-1": (0.0, 0.0, 0.0), "forklift-2": (0.0, 6.0, 0.0)}
 
 
+def _holds(router: str) -> list[str] | None:
+    """forklift-1's e-stop holds as ``forkfleet status`` shows them (``None``: not seen yet)."""
+    done = subprocess.run([sys.executable, "-m", "tools.cli", "status", "--json", "--connect", router],
+                          capture_output=True, text=True, check=False, timeout=30)  # fmt: skip
+    if done.returncode != 0:
+        return None
+    vehicles = {v["vehicle"]: v for v in json.loads(done.stdout)["vehicles"]}
+    return list(vehicles["forklift-1"]["estop_holds"]) if "forklift-1" in vehicles else None
+
+
 def operator(capsys: pytest.CaptureFixture[str], router: str, *argv: str) -> tuple[int, str, str]:
     code = cli.main([*argv, "--connect", router])
     out, err = capsys.readouterr()
@@ -271,6 +281,17 @@ def test_up_restarts_a_crashed_process_and_leaves_no_orphans(
         "the restarted controller's token",
     )
     assert (tmp_path / "logs" / "controller-forklift-1.log").stat().st_size > 0
+    # A dispatcher that crashes while it holds an e-stop: the one restarted in its place can release it.
+    code, out, _ = operator(capsys, router, "estop", "forklift-1")
+    assert code == 0 and "engaged" in out
+    wait_for(lambda: _holds(router) == ["dispatcher"], 10, "forklift-1's controller to report the hold")
+    (dispatcher,) = [pid for pid in _children(router) if "dispatcher" in Path(f"/proc/{pid}/cmdline").read_text()]
+    os.kill(dispatcher, signal.SIGKILL)
+    up.wait_output("dispatcher restarted", timeout=15)
+    wait_for(lambda: cli.main(["check", "fleet/_/alive/dispatcher", "--connect", router]) == 0, 20, "its token")
+    code, out, _ = operator(capsys, router, "estop", "forklift-1", "--release")
+    assert code == 0 and "released" in out and "still held" not in out, out
+    wait_for(lambda: _holds(router) == [], 10, "forklift-1's hold to be released")
     before = _children(router)
     assert len(before) >= 6  # router, sim, localisation, controller, plc, dispatcher
     assert up.stop(signal.SIGTERM) == 0

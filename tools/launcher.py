@@ -82,6 +82,9 @@ class FleetPlan:
     """Run an MQTT broker (``forkfleet broker``) on this HOST:PORT, for the gateway."""
     layout_site: Path | None = None
     """A site file naming a LIF layout: the dispatcher runs traffic control on it, the trucks start on it."""
+    estop_keys: Path | None = None
+    """Where the dispatcher keeps the keys of the e-stops it holds, so that one restarted after a crash can still
+    release them (``forkfleet up`` puts it in the run's log folder)."""
 
     def processes(self) -> list[ProcessSpec]:
         connect = ["--connect", self.router, "--root", self.root]
@@ -127,6 +130,7 @@ class FleetPlan:
                 ),
             ]
         dispatcher = ["dispatcher", *connect] + (["--site", str(self.layout_site)] if self.layout_site else [])
+        dispatcher += ["--estop-keys", str(self.estop_keys)] if self.estop_keys else []
         specs.append(ProcessSpec("dispatcher", dispatcher, [ALIVE.key("_", "dispatcher", self.root)]))
         if self.broker_listen is not None:
             specs.append(ProcessSpec("broker", ["broker", "--listen", self.broker_listen]))
@@ -452,6 +456,7 @@ def run(args: argparse.Namespace) -> int:
         except (OSError, ValueError) as error:
             print(f"forkfleet up: {error}", file=sys.stderr)
             return 2
+    plan.estop_keys = args.logs / "estop-keys.json"
     supervisor = Supervisor(plan, args.logs)
 
     def handler(signum: int, frame: FrameType | None) -> None:
