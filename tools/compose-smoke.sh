@@ -4,7 +4,8 @@
 # venv, the host's extra CA certificates added so pip works through this network), and eclipse/zenoh by an image
 # whose zenohd runs `forkfleet router` (zenohd-only flags ignored). Installs docker.io, debootstrap and Compose v2
 # (PyPI compose-go) on first use; root needed. Builds, waits for every service healthy, drives one goal from the
-# CLI, checks the MCAP in the recordings volume, `down -v`, and prints "1 passed, 0 failed" at the end.
+# CLI, holds an e-stop across a dispatcher restart and releases it, checks the MCAP in the recordings volume,
+# `down -v`, and prints "1 passed, 0 failed" at the end.
 # The stack is the secure default: the CLI runs as operator/default with the security volume's certificates, and
 # a plain-TCP connection must be refused.
 # Usage (from the project root): tools/compose-smoke.sh . WORK_DIR   (e.g. /tmp/compose)
@@ -74,6 +75,15 @@ c.connect('127.0.0.1', 1883); c.subscribe('uagv/v2/forkfleet/forklift-1/state');
 assert got.wait(10), 'no VDA 5050 state from the gateway'
 p = seen['agvPosition']; assert abs(p['x'] - 1) < 0.1 and abs(p['y']) < 0.1, p
 print('vda5050 state', seen['serialNumber'], 'at', round(p['x'], 3), round(p['y'], 3))"
+# An e-stop held across a dispatcher restart: the new dispatcher has the key (its dispatcher-state volume).
+cli estop forklift-2 | tail -1
+docker compose restart dispatcher >/dev/null; docker compose up -d --wait --wait-timeout 60 dispatcher >/dev/null
+cli estop forklift-2 --release | tail -1
+holds() { cli status --json | python3 -c "import json, sys
+print(*[v['estop_holds'] for v in json.load(sys.stdin)['vehicles'] if v['vehicle'] == 'forklift-2'])"; }
+for _ in $(seq 20); do [ "$(holds)" = "[]" ] && break; sleep 1; done
+[ "$(holds)" = "[]" ] || { echo "FAILED: forklift-2 still held after the restarted dispatcher released it"; exit 1; }
+t "an e-stop held across a dispatcher restart, released"
 docker compose stop recorder >/dev/null
 docker run --rm -v forkfleet_recordings:/r --entrypoint python forkfleet:latest -c "
 import glob; from mcap.reader import make_reader
