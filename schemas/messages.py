@@ -47,7 +47,8 @@ class ControllerKind(StrEnum):
 ControlMode = Literal["global", "local", "settled", "staging", "stopped", "route"]
 """What the controller is doing (the wire names of ``services.controller.modes.Mode``)."""
 GoalId = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.:-]+$")]
-HexDigest = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+HEX_DIGEST = r"^[0-9a-f]{64}$"
+HexDigest = Annotated[str, Field(pattern=HEX_DIGEST)]
 """256 bits as 64 lower-case hex digits."""
 PoseSource = Literal["nav200", "sim", "truth", "replay"]
 GoalState = Literal["accepted", "active", "succeeded", "aborted", "canceled"]

@@ -18,6 +18,7 @@ import pytest
 
 from tests.rrd_view import View, entities, resolve, shown, views
 from tools import cli
+from tools.bench.idle import cpu_seconds
 from tools.replay import webshot
 from tools.replay.view.collect import Rows, Truck
 from tools.replay.view.events import truck_events
@@ -79,20 +80,6 @@ def test_an_idle_truck_logs_no_events() -> None:
     assert texts == ["forklift-3: mode stopped → global", "forklift-3: idle (mode stopped)"]
 
 
-def _cpu_seconds(pid: int) -> float:
-    """User and system time of ``pid`` and its children alive now (``python -m rerun`` runs the viewer binary)."""
-    ticks = os.sysconf("SC_CLK_TCK")
-    total = 0.0
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if stat.parent.name == str(pid) or fields[1] == str(pid):  # the process, or its child (ppid)
-            total += (int(fields[11]) + int(fields[12])) / ticks
-    return total
-
-
 @pytest.mark.timeout(120)
 def test_replay_serve_web_serves_the_recording_and_then_idles(stack_recording: Path) -> None:
     """`forkfleet replay --serve-web` answers on both its ports and, once the recording is in, uses next to no
@@ -110,9 +97,9 @@ def test_replay_serve_web_serves_the_recording_and_then_idles(stack_recording: P
         with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10) as page:
             assert page.status == 200 and b"<html" in page.read().lower()
         time.sleep(1.0)
-        before = _cpu_seconds(replay.pid)
+        before = cpu_seconds(replay.pid, children=True)
         time.sleep(3.0)
-        spent = _cpu_seconds(replay.pid) - before
+        spent = cpu_seconds(replay.pid, children=True) - before
         assert spent < 1.0, f"the idle web viewer's server used {spent:.2f} s of CPU in 3 s"
     finally:
         os.killpg(replay.pid, signal.SIGINT)

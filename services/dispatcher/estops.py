@@ -21,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from schemas import EStop, now_ns
+from schemas.messages import HEX_DIGEST
 from services.common.estop import release_digest
 
 ESTOP_REPEAT = 0.25
@@ -28,8 +29,8 @@ ESTOP_REPEAT = 0.25
 HOLD = "dispatcher"
 """The name of the dispatcher's hold on every truck it stops."""
 
-KEY = re.compile(r"[0-9a-f]{64}")
-"""A release key as the messages carry it (``schemas.messages.HexDigest``)."""
+KEY = re.compile(HEX_DIGEST)
+"""A release key as the messages carry it."""
 
 log = logging.getLogger(__name__)
 

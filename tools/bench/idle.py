@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from tools.bench.lab import _wait_online
+from tools.bench.lab import wait_online
 from tools.bench.report import BenchReport, Figure
 from tools.lab.netlab import NetLab, missing
 from tools.lab.topology import Topology
@@ -30,13 +30,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--idle-settle", type=float, default=10.0, metavar="S", help="wait before it, s (default 10)")
 
 
-def cpu_seconds(pid: int) -> float:
-    """User and system CPU time of one process (all its threads), s; 0 once it is gone."""
+def cpu_seconds(pid: int, children: bool = False) -> float:
+    """User and system CPU time of one process (all its threads), s, and with ``children`` that of its children
+    alive now; 0 once it is gone."""
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split() if children else []
     except OSError:
         return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    own = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return own + sum(cpu_seconds(int(kid), children=True) for kid in kids)
 
 
 def run(args: argparse.Namespace) -> BenchReport:
@@ -75,7 +78,7 @@ def _measure(workdir: Path, trucks: tuple[str, ...], settle: float, seconds: flo
     """% of a core each process took over the window, by ``<truck>/<role>`` (and ``<truck>/session``)."""
     with NetLab(Topology(trucks, tag="ffidle"), workdir) as lab:
         lab.start()
-        _wait_online(lab)
+        wait_online(lab)
         for truck in trucks:
             lab.spawn(lab.topology.truck(truck), "session", [lab.local], module="tools.bench.idle_session")
         time.sleep(settle)

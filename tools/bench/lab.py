@@ -85,7 +85,7 @@ def _measure(workdir: Path, seconds: float) -> dict[str, list[float]]:
     pairs = workdir / "probe.jsonl"
     with NetLab(topology, workdir, controller_settings=settings) as lab:
         lab.start()
-        _wait_online(lab)  # (the truck's router is up: the probe connects to it)
+        wait_online(lab)  # (the truck's router is up: the probe connects to it)
         probe = lab.spawn(topology.truck(TRUCK), "probe", [TRUCK, str(pairs)], module="tools.lab.probe")
         impair = {"undisturbed": lambda: None, "cut": lambda: lab.cut(TRUCK), "loss 20 %": lambda: lab.loss(TRUCK, 0.2)}
         for round_ in range(max(1, round(seconds / SLICE))):
@@ -108,7 +108,7 @@ def _measure(workdir: Path, seconds: float) -> dict[str, list[float]]:
     return _latencies(pairs, windows)
 
 
-def _wait_online(lab: NetLab, timeout: float = 60.0) -> None:
+def wait_online(lab: NetLab, timeout: float = 60.0) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         done = lab.cli(lab.topology.fleet, ["status", "--json"], timeout=10.0)
