@@ -100,7 +100,10 @@ def test_a_full_disk_is_reported_the_written_parts_stay_valid_and_recording_resu
         wait_for(lambda: bool(lines(recorder, "No space left on device")), 60, "the full disk reported")
         wait_for(lambda: "recorder" in health and health["recorder"].counters.get("disk_fault") == 1, 5, "health")
         assert recorder.proc.poll() is None, "the recorder kept running"
-        assert len(lines(recorder, "cannot write")) == 1, "one line for the fault, not one per message"
+        # The disk fills in a message's write or in the finish of a part (every second here): either way one line.
+        faults = lines(recorder, "recorder: cannot ")
+        assert len(faults) == 1, f"one line for the fault, not one per message: {faults}"
+        assert "No space left on device" in faults[0]
         wait_for(lambda: health["recorder"].counters.get("dropped", 0) > 100, 10, "messages counted as dropped")
         closed = sorted(out.glob("*.mcap"))[:-1]
         # Room again: the recorder starts a new part by itself.
